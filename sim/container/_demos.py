@@ -67,8 +67,10 @@ def _runtime(calibration: CalibrationFile, config: BoxConfig) -> ContainerTeleop
     key = (calibration.to_dict()["content_sha256"], config, os.getpid())
     if key not in _RUNTIME:
         for (_, _, pid), old in _RUNTIME.items():
-            if pid == os.getpid():  # a parent's runtime has no threads in a forked child: dropped, not closed
+            if pid == os.getpid():
                 old.close()
+            else:  # a parent's, inherited by a forked worker: its buses and sockets are the parent's, left alone
+                old._closers.clear()
         _RUNTIME.clear()
         _RUNTIME[key] = ContainerTeleop(calibration, config)
     return _RUNTIME[key]
@@ -244,15 +246,29 @@ class _Progress:
             self.progress(self.done, self.total)
 
 
-def _parallel(calibration: CalibrationFile, config: BoxConfig, shares: list, parts: list,
-              progress: Callable[[int, int], None] | None, total: int) -> None:
-    import multiprocessing as mp
-    import queue as queue_module
+def _context() -> Any:
+    """The workers' start method: ``fork`` when this process runs no other thread, else ``forkserver``.
 
-    # a fresh server process forks the workers: they inherit no thread of this process (its runtime's, a
-    # recorder's), and import the simulator once
+    A forked worker starts at once with the simulator imported (the
+    in-process path it replaced forked too); a process with threads (a
+    wall-clock runtime's, a recorder's) is never forked: a fresh server
+    process, which imports the simulator once, forks the workers instead.
+    """
+    import multiprocessing as mp
+    import threading
+
+    if "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["sim.container._demos"])
+    return ctx
+
+
+def _parallel(calibration: CalibrationFile, config: BoxConfig, shares: list, parts: list,
+              progress: Callable[[int, int], None] | None, total: int) -> None:
+    import queue as queue_module
+
+    ctx = _context()
     with ctx.Manager() as manager:
         q = manager.Queue()
         with ctx.Pool(len(shares)) as pool:
