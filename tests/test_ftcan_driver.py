@@ -453,6 +453,55 @@ def test_reply_frames_are_taken_in_either_order(rig, script, unmatched, duplicat
     assert after.timeouts == before.timeouts
 
 
+class _Replies:
+    """The scripted node's replies, one list of frames per request, in turn."""
+
+    def __init__(self, *replies):
+        self.replies = list(replies)
+
+    def __call__(self):
+        return self.replies.pop(0) if self.replies else []
+
+
+def test_a_late_copy_of_the_last_reply_is_not_taken_for_this_ones_frame(rig):
+    """A duplicate of the last reply's second frame, sent after the next request went out, came first.
+
+    The reply used to be taken as complete with it: the second frame of the last reading with the
+    first of this one (in a software VM's timing, six matrix rows read at opening got a row's third
+    frame from the row before, and the sensor's every reading was wrong by tens of newtons).
+    """
+    node = ScriptedNode(rig, _Replies([OLD[0], OLD[1]], [OLD[1], NEW[0], NEW[1]]))
+    try:
+        assert rig.sensor.read().gauges.tolist() == [1, 2, 3, 4, 5, 6]
+        before = rig.sensor.stats
+        sample = rig.sensor.read()
+        after = rig.sensor.stats
+    finally:
+        node.close()
+    assert sample.gauges.tolist() == [10, 20, 30, 40, 50, 60]
+    assert after.duplicates - before.duplicates == 1 and after.unmatched == before.unmatched
+    assert after.timeouts == before.timeouts == 0
+
+
+def test_a_swapped_reply_whose_second_frame_did_not_change_is_read_whole(rig):
+    """The same order as a late copy, from a node that swaps frames: SG1, SG3, SG5 did not change.
+
+    The frame put aside as a possible late copy is this reply's own when no other comes by the
+    deadline: the reading is taken, late, never lost.
+    """
+    changed = encode_gauges(0x20, 0, [10, 2, 30, 4, 50, 6])
+    node = ScriptedNode(rig, _Replies([OLD[0], OLD[1]], [changed[1], changed[0]]))
+    try:
+        rig.sensor.read()
+        before = rig.sensor.stats
+        sample = rig.sensor.read()
+        after = rig.sensor.stats
+    finally:
+        node.close()
+    assert sample.gauges.tolist() == [10, 2, 30, 4, 50, 6]
+    assert after.timeouts == before.timeouts == 0 and after.duplicates == before.duplicates
+
+
 def test_a_node_that_swaps_gauge_frames_reads_back(rig):
     """The host used to take base|0x1 before base|0x0 for a straggler and time out."""
     rig.node.inject_faults(swap_gauges_every=2)

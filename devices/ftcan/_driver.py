@@ -931,6 +931,9 @@ class FTSensor:
         t_sent = _monotonic()
         self._send(request)
         got: list[can.Message | None] = [None] * len(expected)  # the reply's frames, in protocol order
+        # whether each frame taken repeats the last reply's: it may be a late copy of that reply's frame
+        repeats = [False] * len(expected)
+        held: list[can.Message | None] = [None] * len(expected)  # frames put aside as such copies
         missing = len(expected)
         while missing or marker is not None:
             remaining = deadline - _monotonic()
@@ -945,6 +948,11 @@ class FTSensor:
                 if msg is not None and msg.timestamp > deadline_bus:
                     self._classify(msg, {})  # counted, never taken
                     msg = None
+                if msg is None and marker is None and all(m is not None or h is not None for m, h in zip(got, held)):
+                    # Only frames put aside as late copies are missing, and no other copy came: they were this
+                    # reply's own after all (a node that swaps its frames, a reading that did not change).
+                    got = [h if m is None else m for m, h in zip(got, held)]
+                    break
                 if msg is None:
                     self._last_reply = {(m.arbitration_id, bytes(m.data)) for m in got if m is not None}
                     self._unanswered = True
@@ -971,6 +979,19 @@ class FTSensor:
             if taken is None:  # any order: base|0x1 before base|0x0 too
                 got[index] = msg
                 missing -= 1
+                if held[index] is not None:  # the frame put aside was a late copy indeed
+                    self._count("duplicates")
+                    held[index] = None
+                repeat = repeats[index] = self._is_repeat(msg)
+                if not repeat:
+                    # The node sends a reply's frames in order, each reply after the last one's: a frame
+                    # of this reply's that repeats none of the last one's proves that a later-slot frame
+                    # taken before it, and repeating the last reply, was a late copy of that reply's
+                    # (a duplicate sent after this request went out) and not this reply's own.
+                    for later in range(index + 1, len(got)):
+                        if repeats[later]:  # counted as a duplicate when the slot's own frame comes
+                            held[later], got[later], repeats[later] = got[later], None, False
+                            missing += 1
             elif bytes(msg.data) == bytes(taken.data):
                 self._count("duplicates")  # a repeat of a frame already taken
             else:
@@ -978,6 +999,7 @@ class FTSensor:
                 # (a frame late from an earlier request); this one replaces it.
                 self._count("duplicates" if self._is_repeat(taken) else "unmatched")
                 got[index] = msg
+                repeats[index] = self._is_repeat(msg)
         latency = _monotonic() - t_sent
         self._last_reply = {(m.arbitration_id, bytes(m.data)) for m in got}
         self._unanswered = False  # the node answers in order: every earlier reply has come before this one
