@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import itertools
+import math
 import os
 import select
 import signal
@@ -145,7 +146,7 @@ def test_the_node_command_serves_until_sigterm(tmp_path):
     try:
         ready, _, _ = select.select([node.stdout], [], [], 120)
         line = node.stdout.readline() if ready else ""
-        assert line.startswith("READY can=virtual:armlink-test base_id=0x20 arm=127.0.0.1:"), line
+        assert line.startswith("READY can=virtual:armlink-test base_id=0x20 clock=wall arm=127.0.0.1:"), line
         host, port = line.split("arm=")[1].split(":")
         arm = RemoteArm((host, int(port)), arm_link_key(key), timeout=5.0)
         try:
@@ -270,3 +271,71 @@ def test_ports_out_of_range_are_refused_with_a_message_and_exit_status_2(world_a
                  "--arm-timeout", "0"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.count("--node must be HOST:PORT") == 3, err
+
+
+def test_the_clock_request_sets_a_lockstep_nodes_clock_and_a_wall_node_refuses_it(server, key):
+    """Lockstep across processes: the host's time becomes the node's (forward only, acknowledged)."""
+    from ftkit.clock import SimulatedClock as Clock
+
+    node_clock = Clock(start=3.0)
+
+    def set_clock(t):
+        if not t >= node_clock.now():
+            raise ValueError(f"t = {t!r} s is before the node's clock")
+        node_clock.set(t)
+
+    lockstep = ArmServer(server.arm, key, set_clock=set_clock).start()
+    arm, wall = RemoteArm(lockstep.address, key, timeout=2.0), RemoteArm(server.address, key, timeout=2.0)
+    try:
+        arm.set_clock(3.25)
+        assert node_clock.now() == 3.25 and lockstep.counts["clock"] == 1  # f64 on the wire: exact
+        with pytest.raises(ArmLinkError, match="clock refused: t = 3.0 s is before"):
+            arm.set_clock(3.0)
+        assert node_clock.now() == 3.25
+        with pytest.raises(ValueError, match="t must be finite"):
+            arm.set_clock(math.inf)
+        with pytest.raises(ArmLinkError, match="keeps its own clock"):
+            wall.set_clock(10.0)
+        with pytest.raises(TypeError, match="set_clock must be callable"):
+            ArmServer(server.arm, key, set_clock=1.0)
+    finally:
+        arm.close()
+        wall.close()
+        lockstep.close()
+
+
+def test_a_node_on_the_hosts_clock_runs_a_demonstration_in_lockstep_as_one_process_does(tmp_path):
+    """The world node in lockstep: the same demonstration twice, whatever the speed of either side."""
+    import uuid
+
+    import can
+
+    from devices.haptic import create_key_file
+    from sim.container._calibration import calibrate_world
+    from sim.container._node import WorldNode
+    from sim.container._remote import run_remote
+
+    key_file = tmp_path / "arm.key"
+    create_key_file(key_file)
+    calibration = calibrate_world(seed=1, n_poses=6, impact_duration=12.0)
+    runs = []
+    for _ in range(2):
+        channel = f"lockstep-{uuid.uuid4().hex}"
+        with can.Bus(interface="virtual", channel=channel) as bus, \
+                WorldNode(bus, arm_link_key(key_file), base_id=0x2B, clock="host") as node:
+            report = run_remote(calibration, node=node.server.address, key=key_file, can=f"virtual:{channel}",
+                                base_id=0x2B, time_limit=10.0, clock="simulated", haptic_rate_hz=100.0)
+            runs.append(report)
+    a, b = (r.demonstration for r in runs)
+    assert a.labels["success"] and runs[0].lost_samples == 0 and runs[0].extra["arm_timeouts"] == 0
+    assert a.n_samples == b.n_samples and a.metadata["clock"] == "simulated"
+    np.testing.assert_array_equal(a.t, b.t)  # the world's time of every sample: one period apart, no jitter
+    np.testing.assert_allclose(np.diff(a.t), 0.01, atol=1e-9)
+    assert a.channel_names == b.channel_names and {"raw", "q", "ball"} <= set(a.channel_names)
+    for name in a.channel_names:  # the same run, bit for bit: the sensor's readings, the commands, the ball
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    with pytest.raises(ValueError, match="whole multiple"):
+        run_remote(calibration, node=("127.0.0.1", 9), key=key_file, can="virtual:x", clock="simulated",
+                   haptic_rate_hz=150.0)
+    with pytest.raises(ValueError, match="clock must be one of"):
+        run_remote(calibration, node=("127.0.0.1", 9), key=key_file, can="virtual:x", clock="lockstep")

@@ -25,6 +25,7 @@ target        2          q: 6 f64 (rad)                                         
 hold, stop    3, 4       none                                                   ack (130)
 enable        5          none                                                   ack
 reset         6          ball (u, v): 2 f64                                     ack (value: origin)
+clock         7          t: f64 (s)                                             ack (value: t)
 ============  =========  =====================================================  ===================
 
 ``state``: t (f64, clock seconds of the world's state), q and dq (6 f64 each), inside (u8: the ball is
@@ -33,6 +34,13 @@ f64), fault (u8 length and 63 bytes of UTF-8: the arm's error, or the refusal of
 ``ack``: status (u8: 0 done, 1 refused, e.g. a reset's ball outside ``[-1, 1]²``), value (f64), message (u8 length and 63 bytes).  Targets go
 without a reply, as a real arm's stream of setpoints does; one the arm refuses shows as the state's
 fault.
+
+``clock``: lockstep across processes.  A node whose world runs on a clock the host sets (a server
+given ``set_clock``) takes the host's time: ``t`` (not before the node's clock, finite) becomes the
+node's clock time, and the next sensor request's reading and the arm's state are the world's at ``t``
+(the world steps on them, as in one process).  The host sends it before each period's requests and
+waits for its ack, so every target sent before it is taken first (one socket, one server thread, in
+order).  A node on the wall clock refuses it.
 """
 
 from __future__ import annotations
@@ -60,7 +68,7 @@ logger = logging.getLogger(__name__)
 
 MAGIC = b"FTAL"
 VERSION = 1
-STATE, TARGET, HOLD, STOP, ENABLE, RESET = 1, 2, 3, 4, 5, 6
+STATE, TARGET, HOLD, STOP, ENABLE, RESET, CLOCK = 1, 2, 3, 4, 5, 6, 7
 STATE_REPLY, ACK = 129, 130
 _HEADER = struct.Struct("<4sBBQ")
 _TAG = 16
@@ -69,7 +77,8 @@ _STATE = struct.Struct(f"<d6d6dB3d12dB{_TEXT}s")
 _ACK = struct.Struct(f"<BdB{_TEXT}s")
 _Q = struct.Struct("<6d")
 _UV = struct.Struct("<2d")
-_PAYLOADS = {STATE: 0, TARGET: _Q.size, HOLD: 0, STOP: 0, ENABLE: 0, RESET: _UV.size}
+_T = struct.Struct("<d")
+_PAYLOADS = {STATE: 0, TARGET: _Q.size, HOLD: 0, STOP: 0, ENABLE: 0, RESET: _UV.size, CLOCK: _T.size}
 _MAX_DATAGRAM = 512
 
 
@@ -182,6 +191,10 @@ class ArmServer:
         A loopback address to bind.
     port : int, default 0
         The UDP port (0: the system chooses; see :attr:`address`).
+    set_clock : callable, optional
+        ``set_clock(t)`` sets the world's clock to the host's time `t` (lockstep across processes; see
+        the module's ``clock`` request); it raises ``ValueError`` for a time it refuses.  Without it the
+        world keeps its own clock and ``clock`` requests are refused.
 
     Attributes
     ----------
@@ -192,8 +205,12 @@ class ArmServer:
         refused by the arm), ``errors`` (requests whose handling raised; nothing is answered).
     """
 
-    def __init__(self, arm: Any, key: bytes, *, host: str = "127.0.0.1", port: int = 0) -> None:
+    def __init__(self, arm: Any, key: bytes, *, host: str = "127.0.0.1", port: int = 0,
+                 set_clock: Any = None) -> None:
+        if set_clock is not None and not callable(set_clock):
+            raise TypeError(f"set_clock must be callable or None, got {type(set_clock).__name__}")
         self.arm = arm
+        self._set_clock = set_clock
         self._codec = _Codec(key)
         _check_port(port, "port", allow_zero=True)
         self._sock = socket.socket(socket.AF_INET6 if ":" in _check_loopback(host, "host") else socket.AF_INET,
@@ -201,8 +218,8 @@ class ArmServer:
         self._sock.bind((host, int(port)))
         self._sock.settimeout(0.2)
         self.address: tuple[str, int] = self._sock.getsockname()[:2]
-        self.counts = {name: 0 for name in ("state", "target", "hold", "stop", "enable", "reset", "rejected",
-                                            "stale", "refused", "errors")}
+        self.counts = {name: 0 for name in ("state", "target", "hold", "stop", "enable", "reset", "clock",
+                                            "rejected", "stale", "refused", "errors")}
         # both ends read this machine's one monotonic clock: nothing signed before now is a live request
         self._last_seq = time.monotonic_ns()
         self._refusal: str | None = None
@@ -283,6 +300,16 @@ class ArmServer:
                 self._refusal = None
             except (FtkitError, ValueError) as exc:  # the refusal goes back to the client
                 status, value, message = 1, math.nan, f"reset refused: {exc}"
+        elif kind == CLOCK:
+            self.counts["clock"] += 1
+            (value,) = _T.unpack(payload)
+            if self._set_clock is None:
+                status, message = 1, "this node keeps its own clock (the wall clock): no lockstep"
+            else:
+                try:
+                    self._set_clock(value)
+                except ValueError as exc:
+                    status, message = 1, f"clock refused: {exc}"
         else:
             name = {HOLD: "hold", STOP: "stop", ENABLE: "enable"}[kind]
             self.counts[name] += 1
@@ -431,6 +458,23 @@ class RemoteArm:
         """Reset the world (the arm at home, the ball at `ball_uv`); return the clock time of its zero."""
         u, v = (float(x) for x in ball_uv)
         return self._ack(RESET, _UV.pack(u, v))
+
+    def set_clock(self, t: float) -> None:
+        """Set the node's clock to the host's time `t` and wait for the ack (lockstep; see the module notes).
+
+        Raises
+        ------
+        ValueError
+            `t` is not finite.
+        ArmLinkError
+            The node refused it (it keeps the wall clock, or `t` is before its clock).
+        ArmLinkTimeout
+            The node did not answer within :attr:`timeout`.
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t!r}")
+        self._ack(CLOCK, _T.pack(t))
 
     def close(self) -> None:
         self._sock.close()

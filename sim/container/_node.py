@@ -9,7 +9,14 @@ the authenticated loopback link of :mod:`sim.container._armlink`.  The host side
 bus, ``TeleopLoop``, the signed haptic stream and the emulated device in the teacher's hand.  Both use
 the one monotonic clock of the machine, so the host's timestamps and the world's are comparable.
 
-The node prints one line when it serves, ``READY can=INTERFACE:CHANNEL base_id=0x20 arm=HOST:PORT``
+``--clock host`` runs the node in lockstep with its host instead (``remote --clock simulated``): the
+world's clock is a :class:`ftkit.clock.SimulatedClock` that only the host's ``clock`` requests over the
+arm link move (:meth:`sim.container._armlink.RemoteArm.set_clock`), before each period's sensor
+request; the physics steps on the sensor's requests as in :class:`ContainerTeleop`'s simulated clock.
+Every frame and datagram still crosses the bus and the socket, and a run's outcome no longer depends on
+how fast either process runs (a software-emulated VM, a loaded machine), only its duration does.
+
+The node prints one line when it serves, ``READY can=INTERFACE:CHANNEL base_id=0x20 clock=wall arm=HOST:PORT``
 (flushed), and stops cleanly on SIGTERM or SIGINT (``STOPPED ...``, exit 0).
 """
 
@@ -22,17 +29,20 @@ import threading
 import time
 from typing import Any
 
-from ftkit.clock import WALL_CLOCK
+from ftkit.clock import WALL_CLOCK, SimulatedClock
 from sim.container._arm import SimArm, WorldLink, sensor_calibration
 from sim.container._armlink import ArmServer, arm_link_key
 
-__all__ = ["WorldNode", "add_commands"]
+__all__ = ["WorldNode", "add_commands", "NODE_CLOCKS"]
+
+#: The node's clocks: its own (the machine's monotonic clock) or the host's, set over the arm link.
+NODE_CLOCKS = ("wall", "host")
 
 logger = logging.getLogger(__name__)
 
 
 class WorldNode:
-    """The world, its sensor node on `bus` and its arm's server, on the wall clock.
+    """The world, its sensor node on `bus` and its arm's server, on the wall clock or the host's.
 
     Parameters
     ----------
@@ -49,6 +59,9 @@ class WorldNode:
         The arm server's (loopback) address.
     port : int, default 0
         The arm server's UDP port (0: the system chooses).
+    clock : {"wall", "host"}, default "wall"
+        The machine's monotonic clock, or lockstep: the host's time, set by its ``clock`` requests
+        (see the module notes).
 
     Attributes
     ----------
@@ -60,22 +73,36 @@ class WorldNode:
     """
 
     def __init__(self, bus: Any, key: bytes, *, config: Any = None, seed: int = 0, base_id: int = 0x20,
-                 host: str = "127.0.0.1", port: int = 0) -> None:
+                 host: str = "127.0.0.1", port: int = 0, clock: str = "wall") -> None:
         from devices.ftcan import SensorEmulator
         from sim.container._sensor import WristSensor
         from sim.container._world import HOME_Q, BoxConfig, ContainerWorld
 
+        if clock not in NODE_CLOCKS:
+            raise ValueError(f"clock must be one of {NODE_CLOCKS}, got {clock!r}")
+        self.clock_name = clock
+        self.clock = WALL_CLOCK if clock == "wall" else SimulatedClock()
         self.world = ContainerWorld(BoxConfig() if config is None else config, ball="free",
                                     sensor=WristSensor(seed=seed))
-        self.link = WorldLink(self.world, WALL_CLOCK)
-        # the joints an arm reports are those of now, however late they are read (where WorldLink can step so)
-        self.link.follow_clock = True
-        self.link.reset(HOME_Q, ball_uv=(0.0, 0.0), origin=WALL_CLOCK.now())
+        self.link = WorldLink(self.world, self.clock)
+        # on the wall clock the joints an arm reports are those of now, however late they are read; in
+        # lockstep those of the world's last step, at the host's time (as in ContainerTeleop's lockstep)
+        self.link.follow_clock = clock == "wall"
+        self.link.reset(HOME_Q, ball_uv=(0.0, 0.0), origin=self.clock.now())
         self.arm = SimArm(self.link)
         self.sensor = SensorEmulator(bus, self.link.source, base_id=base_id,
                                      calibration=sensor_calibration(self.world.sensor), gauge_noise=0.0,
-                                     clock=WALL_CLOCK, time_origin=0.0, seed=0)
-        self.server = ArmServer(self.arm, key, host=host, port=port)
+                                     clock=self.clock, time_origin=0.0, seed=0)
+        self.server = ArmServer(self.arm, key, host=host, port=port,
+                                set_clock=None if clock == "wall" else self._set_clock)
+
+    def _set_clock(self, t: float) -> None:
+        """The host's time `t` becomes the world's clock's (never backwards)."""
+        with self.link.lock:
+            now = self.clock.now()
+            if not t >= now:
+                raise ValueError(f"t = {t!r} s is before the node's clock, {now!r} s")
+            self.clock.set(t)
 
     def start(self) -> WorldNode:
         self.sensor.start()
@@ -117,6 +144,8 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--base-id", type=lambda s: int(s, 0), default=0x20, help="the sensor node's base id")
     p.add_argument("--seed", type=int, default=0, help="the world sensor's noise")
     p.add_argument("--duration", type=_positive, help="stop after this many seconds")
+    p.add_argument("--clock", choices=NODE_CLOCKS, default="wall",
+                   help="wall: the machine's clock; host: lockstep, the host sets the time (remote --clock simulated)")
     p.set_defaults(handler=_node)
     add_remote_command(sub)
 
@@ -148,9 +177,10 @@ def _node(args: Any) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port) as node:
+        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port, clock=args.clock) as node:
             host, port = node.server.address
-            print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} arm={host}:{port}", flush=True)
+            print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} clock={args.clock} arm={host}:{port}",
+                  flush=True)
             deadline = None if args.duration is None else time.monotonic() + args.duration
             while not stop.wait(0.2):
                 if deadline is not None and time.monotonic() >= deadline:

@@ -9,7 +9,14 @@
                       (the teacher's hand)  -> the pose back -> TeleopLoop -> RemoteArm ==+
 
 Both processes read the machine's one monotonic clock (:data:`ftkit.clock.WALL_CLOCK`): the world's
-joint states, the sensor's samples and the host's events share its time base.  The trial is the one
+joint states, the sensor's samples and the host's events share its time base.  Or, ``clock="simulated"``
+against a node started with ``--clock host``, they run in lockstep on the host's
+:class:`ftkit.clock.SimulatedClock`: before each period the host sets the node's clock over the arm link
+and waits for its ack, then the period's CAN request, haptic exchange and arm requests go as on the wall
+clock, each waiting for its answer (the haptic stream and device without threads, as in
+:class:`ContainerTeleop`'s lockstep).  The run's outcome then depends on neither process's speed, which is
+how it runs in a software-emulated VM; the timeouts stay real seconds (a node that died is found by its
+silence, within one period of the world's time).  The trial is the one
 :class:`ContainerTeleop` runs on the wall clock (the same operator's hand and the same recording of
 the demonstration, its ``box`` and ``ball`` channels from the node's state replies), and the same
 :class:`TrialReport` comes back.
@@ -17,6 +24,7 @@ the demonstration, its ``box`` and ``ball`` channels from the node's state repli
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import sys
@@ -27,10 +35,13 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ftkit.clock import WALL_CLOCK
+from ftkit.clock import WALL_CLOCK, SimulatedClock
 from sim.container._armlink import RemoteArm, arm_link_key
 
-__all__ = ["RemoteLink", "run_remote", "add_remote_command"]
+__all__ = ["RemoteLink", "run_remote", "add_remote_command", "REMOTE_CLOCKS"]
+
+#: The host's clocks: the machine's (against a node on the wall clock) or lockstep (a node on ``--clock host``).
+REMOTE_CLOCKS = ("wall", "simulated")
 
 logger = logging.getLogger(__name__)
 
@@ -73,13 +84,14 @@ def run_remote(
     time_limit: float = 10.0,
     sensor_rate_hz: float = 100.0,
     haptic_rate_hz: float = 200.0,
-    can_timeout: float = 0.05,
-    arm_timeout: float = 0.1,
+    can_timeout: float | None = None,
+    arm_timeout: float | None = None,
     state_tolerance_s: float = 0.05,
     record: Any = None,
     on_begin: Callable[[float], Any] | None = None,
+    clock: str = "wall",
 ) -> Any:
-    """One teleoperated demonstration against a world node in another process, on the wall clock.
+    """One teleoperated demonstration against a world node in another process, on the wall clock or in lockstep.
 
     Parameters
     ----------
@@ -101,8 +113,9 @@ def run_remote(
         Longest demonstration (s) after the engagement.
     sensor_rate_hz, haptic_rate_hz : float
         The force path's rate (the calibration's) and the motion path's and device's.
-    can_timeout, arm_timeout : float
-        Real seconds a sensor request and an arm request may take.
+    can_timeout, arm_timeout : float, optional
+        Real seconds a sensor request and an arm request may take (default: 0.05 and 0.1 on the wall
+        clock, 1 s each in lockstep, where nothing is late and only a dead node is silent).
     state_tolerance_s : float, default 0.05
         The conditioner's: how far apart a sample and the joint state it is conditioned with may be
         measured (the joints cross a second link after the sample; 20 ms in one process).
@@ -110,6 +123,10 @@ def run_remote(
         Write the demonstration here as it happens (:class:`ftkit.io.DemoRecorder`, crash-safe).
     on_begin : callable, optional
         Called with the world's time when the operator engages (the recording starts).
+    clock : {"wall", "simulated"}, default "wall"
+        The machine's clock, or lockstep on the host's simulated clock against a node started with
+        ``--clock host`` (see the module notes); `haptic_rate_hz` is then a whole multiple of
+        `sensor_rate_hz`.
 
     Returns
     -------
@@ -140,11 +157,23 @@ def run_remote(
         TrialReport,
         _Hand,
         _stats,
+        _Stream,
         _Trial,
         demo_channels,
     )
     from sim.container._world import HOME_Q, BoxConfig
 
+    if clock not in REMOTE_CLOCKS:
+        raise ValueError(f"clock must be one of {REMOTE_CLOCKS}, got {clock!r}")
+    lockstep = clock == "simulated"
+    ratio = haptic_rate_hz / sensor_rate_hz
+    if lockstep and (ratio < 1 or abs(ratio - round(ratio)) > 1e-9):
+        raise ValueError(f"haptic_rate_hz={haptic_rate_hz:g} must be a whole multiple of sensor_rate_hz="
+                         f"{sensor_rate_hz:g} in lockstep")
+    ratio = round(ratio)
+    can_timeout = (1.0 if lockstep else 0.05) if can_timeout is None else can_timeout
+    arm_timeout = (1.0 if lockstep else 0.1) if arm_timeout is None else arm_timeout
+    host_clock = SimulatedClock() if lockstep else WALL_CLOCK
     robot = Robot.bundled("rx60")
     conditioner = WrenchConditioner.from_calibration(calibration, robot=robot, saturation=WristSensor().full_scale,
                                                      state_tolerance_s=state_tolerance_s)
@@ -165,11 +194,14 @@ def run_remote(
         interface, channel = parse_can_address(can)
         bus = python_can.Bus(interface=interface, channel=channel)
         closers.append(bus.shutdown)
-        sensor = FTSensor(bus, base_id=base_id, timeout=can_timeout, clock=WALL_CLOCK)
-        closers.append(sensor.close)
         arm = RemoteArm(node, arm_link_key(signing), timeout=arm_timeout)
         closers.append(arm.close)
-        stream = HapticStream(signing=signing, clock=WALL_CLOCK).open()
+        if lockstep:  # the node's clock first: the sensor's opening requests are stamped on the host's time
+            host_clock.set(arm.state().t)
+            arm.set_clock(host_clock.now())
+        sensor = FTSensor(bus, base_id=base_id, timeout=can_timeout, clock=host_clock)
+        closers.append(sensor.close)
+        stream = HapticStream(signing=signing, clock=host_clock, threaded=not lockstep).open()
         closers.append(stream.close)
         recorder = None
         if record is not None:
@@ -178,23 +210,32 @@ def run_remote(
                                               "process: CAN sensor node and the arm link"})
             closers.append(recorder.close)
         origin = arm.reset(INITIAL_POSITIONS[position])
+        if lockstep:
+            host_clock.set(origin)
         arm.state()
-        link = RemoteLink(arm, WALL_CLOCK, origin)
+        link = RemoteLink(arm, host_clock, origin)
         labels["origin_s"] = origin
         hand = _Hand(link, controller, R_hb=T_haptic_base[:3, :3], rng=np.random.default_rng(s_hand),
                      press_at=WARMUP_S, device=None)
-        device = HapticEmulator(stream.address, signing=signing, hand=hand, clock=WALL_CLOCK, rate_hz=haptic_rate_hz,
-                                max_force=20.0, max_torque=2.0, watchdog_s=0.05, history=1).start()
+        device = HapticEmulator(stream.address, signing=signing, hand=hand, clock=host_clock, rate_hz=haptic_rate_hz,
+                                max_force=20.0, max_torque=2.0, watchdog_s=0.05, history=1, stepped=lockstep,
+                                threaded=not lockstep).start()
         closers.append(device.stop)
-        stream.wait_for_pose(timeout=IO_TIMEOUT_S)
-        # the trial of ContainerTeleop on the wall clock: the operator presses again when the loop drops out
-        shim = types.SimpleNamespace(link=link, specs=teleop_channels(robot), clock_name="wall", reengage=True)
+        if lockstep:  # pin the device: one pose crosses before the loop starts
+            seq = device.tick()
+            stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
+        else:
+            stream.wait_for_pose(timeout=IO_TIMEOUT_S)
+        # the trial of ContainerTeleop on the same clock: on the wall clock the operator presses again when
+        # the loop drops out; in lockstep nothing drops out but a dead node, and the trial ends with the loop
+        shim = types.SimpleNamespace(link=link, specs=teleop_channels(robot), clock_name=clock, reengage=not lockstep)
         trial = _Trial(shim, n_max=int(round(time_limit * sensor_rate_hz)), labels=labels, recorder=recorder,
                        policy=None, hand=hand)
         mapping = HapticMapping(T_haptic_base, force_scale=1.0, max_force=20.0, torque_scale=1.0, max_torque=2.0,
                                 watchdog_s=0.05)
-        loop = TeleopLoop(sensor, stream, arm, robot=robot, conditioner=conditioner, mapping=mapping, limits=limits,
-                          recorder=trial, clock=WALL_CLOCK, sensor_rate_hz=sensor_rate_hz,
+        haptic = _Stream(stream, link)
+        loop = TeleopLoop(sensor, haptic, arm, robot=robot, conditioner=conditioner, mapping=mapping, limits=limits,
+                          recorder=trial, clock=host_clock, sensor_rate_hz=sensor_rate_hz,
                           haptic_rate_hz=haptic_rate_hz, estimator=False)
         trial.loop = loop
         before = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
@@ -205,18 +246,24 @@ def run_remote(
             if trial.begun and not begun[0]:
                 begun[0] = True
                 if on_begin is not None:
-                    on_begin(link.world_time(WALL_CLOCK.now()))
+                    on_begin(link.world_time(host_clock.now()))
             return trial.done
 
         try:
-            loop.run(until=until)
+            if lockstep:
+                _lockstep(loop, until, arm=arm, clock=host_clock, device=device, stream=stream, haptic=haptic,
+                          origin=origin, period=1.0 / haptic_rate_hz, ratio=ratio)
+            else:
+                loop.run(until=until)
         finally:
             loop.stop("trial over")
+            if lockstep:  # the stop's zero wrench reaches the device now, as its thread would take it
+                device.poll()
         success = trial.status == STATUS_EMPTIED
         if recorder is not None and trial.begun:
             recorder.end(success=success)
         metadata = {"world": "sim.container", "fs_hz": sensor_rate_hz, "haptic_hz": haptic_rate_hz,
-                    "clock": "wall", "can": interface, "status_codes": STATUS_CODES, "commanders": COMMANDERS,
+                    "clock": clock, "can": interface, "status_codes": STATUS_CODES, "commanders": COMMANDERS,
                     "through": "a world node in another process (CAN sensor node, arm link) by "
                                "ftkit.teleop.TeleopLoop"}
         demo = trial.demonstration(success, metadata, calibration)
@@ -227,7 +274,7 @@ def run_remote(
         after = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
         sensor_d, stream_d, device_d = ({k: int(a[k]) - int(b.get(k, 0)) for k in a} for a, b in zip(after, before))
         return TrialReport(
-            demonstration=demo, clock="wall", sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz,
+            demonstration=demo, clock=clock, sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz,
             felt=felt, events=list(trial.events),
             counts=dict(loop.counts), timing={k: loop.timing[k] for k in loop.timing}, sensor=sensor_d,
             stream=stream_d, device=device_d, latency=np.zeros((0, 3)), lost_samples=int(sensor_d["timeouts"]),
@@ -243,6 +290,41 @@ def run_remote(
                 close()
             except Exception:  # noqa: BLE001 - closing as much as possible
                 logger.exception("closing the remote teleoperation")
+
+
+def _lockstep(loop: Any, until: Callable[[Any], bool], *, arm: Any, clock: Any, device: Any, stream: Any,
+              haptic: Any, origin: float, period: float, ratio: int) -> None:
+    """Drive `loop` on the host's simulated clock, the node's set to the same time before each period.
+
+    As :meth:`ContainerTeleop._lockstep`, with the node's clock set over the arm link first.  A node that
+    does not answer is not this function's to judge: the loop's own watchdogs find it silent (the sensor
+    read times out, the arm's requests fail) and it stops; until it does the clock moves on.
+    """
+    from sim.container._armlink import ArmLinkTimeout
+    from sim.container._teleop import IO_TIMEOUT_S as LOCKSTEP_IO_S
+
+    node_gone = False
+    for j in itertools.count():
+        t = origin + j * period
+        clock.set(t)
+        if not node_gone:
+            try:
+                arm.set_clock(t)
+            except ArmLinkTimeout as exc:  # once silent, a SIGKILLed node stays so: not asked again
+                logger.warning("the node did not take the clock at %.3f s (%s): the loop's watchdogs take over",
+                               t - origin, exc)
+                node_gone = True
+        if j % ratio == 0:
+            sent = haptic.last_seq
+            loop.force_cycle()
+            if haptic.last_seq != sent:
+                device.wait_for_wrench(newer_than=(haptic.last_seq - 1) % (1 << 32), timeout=LOCKSTEP_IO_S)
+        seq = device.tick()
+        if seq is not None:
+            stream.wait_for_pose(newer_than=seq - 1, timeout=LOCKSTEP_IO_S)
+        loop.motion_cycle()
+        if until(loop):
+            return
 
 
 # ---------------------------------------------------------------------------------------------- command line
@@ -276,8 +358,10 @@ def add_remote_command(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit", type=_positive, default=10.0, help="longest demonstration, s (default: 10)")
     p.add_argument("--haptic-rate", type=_positive, default=200.0, help="Hz (default: 200)")
-    p.add_argument("--can-timeout", type=_positive, default=0.05, help="s a sensor request may take (default: 0.05)")
-    p.add_argument("--arm-timeout", type=_positive, default=0.1, help="s an arm request may take (default: 0.1)")
+    p.add_argument("--can-timeout", type=_positive, help="s a sensor request may take (default: 0.05, lockstep 1)")
+    p.add_argument("--arm-timeout", type=_positive, help="s an arm request may take (default: 0.1, lockstep 1)")
+    p.add_argument("--clock", choices=REMOTE_CLOCKS, default="wall",
+                   help="wall: the machine's clock; simulated: lockstep with a node started with --clock host")
     p.add_argument("--record", type=Path, help="write the demonstration (.npz) as it happens")
     p.set_defaults(handler=_remote)
 
@@ -312,6 +396,7 @@ def _remote(args: Any) -> int:
                             base_id=args.base_id, teacher=args.teacher, position=args.position, seed=args.seed,
                             time_limit=args.time_limit, haptic_rate_hz=args.haptic_rate,
                             can_timeout=args.can_timeout, arm_timeout=args.arm_timeout, record=args.record,
+                            clock=args.clock,
                             on_begin=lambda t: print(f"engaged at {t:.3f} s", flush=True))
     except python_can.CanError as exc:  # not an OSError: the bus would not open (python-can's own error)
         print(f"error: the CAN bus {args.can}: {exc}", file=sys.stderr)

@@ -18,6 +18,14 @@ in the strategy teacher's hand, and commands the arm across the link.
 - ``multicast``: the same two processes on python-can's ``udp_multicast`` interface (a bus across
   processes without a kernel module), where it works: it needs ``msgpack`` (in the test extra) and
   multicast on loopback; skipped otherwise.
+- each of the three again in lockstep (``-lockstep``): the node on ``--clock host``, the host on
+  ``--clock simulated`` (the host sets the node's clock over the arm link before each period; every frame
+  and datagram still crosses the bus and the socket).  Nothing then depends on either process's speed, so
+  ``vcan-lockstep`` is *not* marked ``realtime``: it is the pair that runs on vcan0 in the software-emulated
+  VM of ``tools/vcan_tests.sh``.  Pulling the node is the same SIGKILL (or ``kill()``) at a real time; the
+  world's time it happened at is then unknown to the test, and the checks are against the last sample
+  recorded: the loop finds the node silent at the next period's request (1 s of real time later) and is
+  safe and stopped in that period, on the world's time.
 
 Checked: (2) a short teleoperation empties the box with no sensor sample lost (every request
 answered; late periods of a loaded machine are reported apart); (3) pulling the node after the
@@ -63,6 +71,9 @@ DEVICE_WATCHDOG = 0.05
 SETTINGS = {"virtual": {"can_timeout": 0.5, "arm_timeout": 0.5, "haptic_rate_hz": 100.0, "slack": 0.25},
             "multicast": {"can_timeout": 0.5, "arm_timeout": 0.5, "haptic_rate_hz": 100.0, "slack": 0.5},
             "vcan": {"can_timeout": 0.3, "arm_timeout": 0.5, "haptic_rate_hz": 100.0, "slack": 1.0}}
+#: In lockstep: real seconds before a request counts as unanswered (only a dead node is silent; an emulated
+#: VM's slowest answer is well inside them); no slack, the checks are on the world's time.
+LOCKSTEP = {"can_timeout": 1.0, "arm_timeout": 1.0, "haptic_rate_hz": 100.0, "slack": 0.0}
 MULTICAST_GROUP = "239.74.163.2"
 KILL_AFTER_S = 0.5  # after the engagement
 
@@ -81,14 +92,17 @@ class ThreadNode:
 
     kind = "virtual"
 
-    def __init__(self, key: Path) -> None:
+    def __init__(self, key: Path, *, lockstep: bool = False) -> None:
+        self.lockstep = lockstep
+        self.settings = LOCKSTEP if lockstep else SETTINGS["virtual"]
         self.channel = f"hil-teleop-{uuid.uuid4().hex}"
         self.bus = can.Bus(interface="virtual", channel=self.channel)
-        self.node = WorldNode(self.bus, arm_link_key(key), base_id=BASE_ID).start()
+        self.node = WorldNode(self.bus, arm_link_key(key), base_id=BASE_ID,
+                              clock="host" if lockstep else "wall").start()
         self.killed_at = math.nan
 
     def host(self, key: Path, calibration, record: Path, *, kill: bool = False) -> dict:
-        settings = dict(SETTINGS["virtual"])
+        settings = dict(self.settings)
         settings.pop("slack")
 
         def on_begin(t: float) -> None:
@@ -97,7 +111,7 @@ class ThreadNode:
 
         report = run_remote(calibration, node=self.node.server.address, key=key, can=f"virtual:{self.channel}",
                             base_id=BASE_ID, position=0, seed=0, time_limit=10.0, record=record, on_begin=on_begin,
-                            **settings)
+                            clock="simulated" if self.lockstep else "wall", **settings)
         return {"success": bool(report.demonstration.labels["success"]), "lost": report.lost_samples,
                 "samples": report.sensor["samples"], **report.extra}
 
@@ -114,14 +128,16 @@ class ThreadNode:
 class ProcessNode:
     """``python -m sim.container node`` on vcan0 (or a multicast bus); the host is ``python -m sim.container remote``."""
 
-    def __init__(self, key: Path, kind: str) -> None:
+    def __init__(self, key: Path, kind: str, *, lockstep: bool = False) -> None:
         self.kind = kind
+        self.lockstep = lockstep
+        self.settings = LOCKSTEP if lockstep else SETTINGS[kind]
         self.can = "socketcan:vcan0" if kind == "vcan" else f"udp_multicast:{MULTICAST_GROUP}"
         self.base_id = BASE_ID if kind == "vcan" else 0x10 + uuid.uuid4().int % 0x60  # others may share the group
         self.env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sim.container", "node", "--can", self.can, "--key", str(key),
-             "--base-id", hex(self.base_id)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env,
+             "--base-id", hex(self.base_id), "--clock", "host" if lockstep else "wall"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env,
             cwd=ROOT)
         ready, _, _ = select.select([self.proc.stdout], [], [], READY_TIMEOUT)
         line = self.proc.stdout.readline() if ready else ""
@@ -132,12 +148,13 @@ class ProcessNode:
         self.killed_at = math.nan
 
     def host(self, key: Path, calibration_file: Path, record: Path, *, kill: bool = False) -> dict:
-        s = SETTINGS[self.kind]
+        s = self.settings
         host = subprocess.Popen(
             [sys.executable, "-m", "sim.container", "remote", "--node", self.arm, "--key", str(key), "--can",
              self.can, "--base-id", hex(self.base_id), "--calibration", str(calibration_file), "--position", "0",
              "--seed", "0", "--time-limit", "10", "--haptic-rate", str(s["haptic_rate_hz"]), "--can-timeout",
-             str(s["can_timeout"]), "--arm-timeout", str(s["arm_timeout"]), "--record", str(record)],
+             str(s["can_timeout"]), "--arm-timeout", str(s["arm_timeout"]), "--record", str(record),
+             "--clock", "simulated" if self.lockstep else "wall"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env, cwd=ROOT)
         out = []
         deadline = time.monotonic() + HOST_TIMEOUT
@@ -211,14 +228,19 @@ def _multicast_works() -> str | None:
 _NO_VCAN = "needs vcan0 (/sys/class/net/vcan0 is missing; see tools/vcan_tests.sh)" if not VCAN.exists() else None
 
 
-@pytest.fixture(params=["virtual", "multicast", pytest.param("vcan", marks=[
-    pytest.mark.vcan, pytest.mark.realtime, pytest.mark.skipif(_NO_VCAN is not None, reason=str(_NO_VCAN))])])
+_VCAN_MARKS = [pytest.mark.vcan, pytest.mark.skipif(_NO_VCAN is not None, reason=str(_NO_VCAN))]
+
+
+@pytest.fixture(params=["virtual", "multicast", pytest.param("vcan", marks=[*_VCAN_MARKS, pytest.mark.realtime]),
+                        "virtual-lockstep", "multicast-lockstep", pytest.param("vcan-lockstep", marks=_VCAN_MARKS)])
 def node(request, files):
-    if request.param == "multicast":
+    kind, _, lockstep = request.param.partition("-")
+    if kind == "multicast":
         reason = _multicast_works()
         if reason:
             pytest.skip(reason)
-    n = ThreadNode(files[0]) if request.param == "virtual" else ProcessNode(files[0], request.param)
+    n = (ThreadNode(files[0], lockstep=bool(lockstep)) if kind == "virtual"
+         else ProcessNode(files[0], kind, lockstep=bool(lockstep)))
     yield n
     n.close()
 
@@ -242,22 +264,34 @@ def test_a_teleoperation_through_the_runtime_empties_the_box_with_no_sample_lost
 def test_pulling_the_node_mid_run_stops_the_loop_safely_and_keeps_the_recording(node, files, tmp_path):
     record = tmp_path / "pulled.npz"
     r = _host(node, files, record, kill=True)
-    s = SETTINGS[node.kind]
-    killed = node.killed_at - r["origin"]  # the world's time of the kill
+    s = node.settings
     assert r.get("returncode", 1) == 1 and not r["success"], r
     assert r["state"] == "STOPPED" and ("SENSOR_SILENT" in r["faults"] or "ARM_ERROR" in r["faults"]), r
-    # the safe state: no force on the operator's hand within the device's watchdog (the loop's zero, or
-    # the device's own when nothing comes), the loop stopped within the timeouts of a read and two arm requests
-    assert r["last_sample_at"] <= killed + PERIOD + s["slack"], (r, killed)
-    assert killed - PERIOD <= r["zero_force_at"] <= killed + DEVICE_WATCHDOG + 2 * PERIOD + s["slack"], (r, killed)
-    budget = PERIOD + s["can_timeout"] + 2 * s["arm_timeout"]
-    assert killed < r["stopped_at"] <= killed + budget + s["slack"], (r, killed, budget)
+    if node.lockstep:
+        # on the world's time: the next period's request finds the node silent; in that period the loop
+        # renders zero force (the device has it at once) and stops (the arm cannot be reached)
+        last = r["last_sample_at"]
+        assert last >= 1.0, r  # engaged at 1 s, pulled later
+        assert last < r["zero_force_at"] <= last + PERIOD + 1e-6, r  # times printed to the millisecond
+        assert last < r["stopped_at"] <= last + PERIOD + 1e-6, r
+    else:
+        _check_pulled_on_the_wall_clock(node, r, s)
     # the recording up to that moment opens and is complete
     (demo,) = load_demonstrations(record)
     assert demo.n_samples == r["recorded"] > 0 and not demo.labels["success"]
     assert demo.t[-1] == pytest.approx(r["last_sample_at"], abs=1e-3)  # printed to the millisecond
     kinds = demo.events.kind.tolist()
     assert kinds[-1] == "stop" and any(k in kinds for k in ("fault.sensor_silent", "fault.arm_error")), kinds
+
+
+def _check_pulled_on_the_wall_clock(node, r: dict, s: dict) -> None:
+    killed = node.killed_at - r["origin"]  # the world's time of the kill
+    # the safe state: no force on the operator's hand within the device's watchdog (the loop's zero, or
+    # the device's own when nothing comes), the loop stopped within the timeouts of a read and two arm requests
+    assert r["last_sample_at"] <= killed + PERIOD + s["slack"], (r, killed)
+    assert killed - PERIOD <= r["zero_force_at"] <= killed + DEVICE_WATCHDOG + 2 * PERIOD + s["slack"], (r, killed)
+    budget = PERIOD + s["can_timeout"] + 2 * s["arm_timeout"]
+    assert killed < r["stopped_at"] <= killed + budget + s["slack"], (r, killed, budget)
 
 
 def test_the_remote_command_reports_a_bus_that_will_not_open_in_one_line(files, capsys):
