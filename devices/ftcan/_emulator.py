@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 import can
 import numpy as np
+from can.interfaces.virtual import VirtualBus as _VirtualBus
 
 from devices.ftcan._codec import (
     GAUGE_LIMIT,
@@ -600,6 +601,8 @@ class SensorEmulator:
                 self._handle(msg)
             except (can.CanError, OSError) as exc:
                 raise SensorIOError(f"the emulated node failed to send: {exc}") from exc
+            if _idle(self._bus):
+                return n
 
     def lockstep(self, bus: can.BusABC, *, timeout: float = 1.0) -> can.BusABC:
         """A view of the host's `bus` that services this node after each frame it sends (``threaded=False``).
@@ -890,6 +893,8 @@ class _ServicedBus(can.BusABC):
         self._node._service(self._timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
+        if timeout == 0 and _idle(self._inner):
+            return None  # what the inner bus's read would return, without its failed wait
         return self._inner.recv(timeout)  # the inner bus applies its filters
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
@@ -898,6 +903,16 @@ class _ServicedBus(can.BusABC):
     def shutdown(self) -> None:
         """Shut the view down; the inner bus stays open (its owner shuts it down)."""
         super().shutdown()
+
+
+def _idle(bus: can.BusABC) -> bool:
+    """Whether nothing waits on `bus`, known without a read: True only for python-can's virtual bus with an empty queue.
+
+    Its read with no time to wait fails inside :mod:`queue` (a raised
+    ``Empty``) after several calls; a look at the queue costs one.  Any other
+    bus: False (read it).
+    """
+    return type(bus) is _VirtualBus and bus.queue.empty()
 
 
 def _check_seconds(value: Any, name: str) -> float:

@@ -22,6 +22,7 @@ import hashlib
 import logging
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -344,10 +345,14 @@ _STAT_NAMES = tuple(f.name for f in fields(EmulatorStats))
 class _Receiver:
     """One socket and the thread that reads it (None: the caller reads it, ``threaded=False``)."""
 
-    __slots__ = ("sock", "thread", "stop")
+    __slots__ = ("sock", "thread", "stop", "poller")
 
     def __init__(self, sock: socket.socket, thread: threading.Thread | None, stop: threading.Event) -> None:
         self.sock, self.thread, self.stop = sock, thread, stop
+        self.poller = None
+        if thread is None:  # read by the caller: a poll tells whether anything waits
+            self.poller = select.poll()
+            self.poller.register(sock, select.POLLIN)
 
 
 class HapticEmulator:
@@ -921,7 +926,9 @@ class HapticEmulator:
 
     def _poll(self, timeout: float = 0.0) -> int:
         receiver = self._receiver
-        return 0 if receiver is None else receive_waiting(receiver.sock, self._take, timeout, "the haptic emulator")
+        if receiver is None:
+            return 0
+        return receive_waiting(receiver.sock, self._take, timeout, "the haptic emulator", receiver.poller)
 
     def _take(self, data: bytes, sender: tuple) -> None:
         self._handle(data, sender, self._clock.now())
@@ -1183,7 +1190,7 @@ class HapticEmulator:
         self._counts["lost"] += skipped
         self._counts["received"] += 1
         force, torque = list(message.force), list(message.torque)
-        if not all(math.isfinite(x) for x in force + torque):
+        if not (all(map(math.isfinite, force)) and all(map(math.isfinite, torque))):
             self._counts["nonfinite"] += 1
             force, torque = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         else:

@@ -123,11 +123,15 @@ def bind_udp(host: str, port: int) -> socket.socket:
     return sock
 
 
-def receive_waiting(sock: socket.socket, handle: Callable[[bytes, tuple], Any], timeout: float, owner: str) -> int:
+def receive_waiting(sock: socket.socket, handle: Callable[[bytes, tuple], Any], timeout: float, owner: str,
+                    poller: Any = None) -> int:
     """Hand every datagram waiting on the non-blocking `sock` to ``handle(data, sender)``; return how many.
 
     Waits up to `timeout` s for a first datagram when none is waiting.  An
-    ICMP error left by an earlier send is skipped.
+    ICMP error left by an earlier send is skipped.  A `poller`
+    (:func:`select.poll` with `sock` registered for reading) tells first
+    whether anything is waiting, instead of a read that fails (a raised
+    ``BlockingIOError`` costs several times a poll).
 
     Raises
     ------
@@ -136,6 +140,12 @@ def receive_waiting(sock: socket.socket, handle: Callable[[bytes, tuple], Any], 
     """
     n = 0
     while True:
+        if poller is not None and (n or timeout <= 0.0):
+            try:
+                if not poller.poll(0):
+                    return n
+            except (OSError, ValueError) as exc:
+                raise HapticIOError(f"{owner}'s socket failed: {exc}") from exc
         try:
             data, sender = sock.recvfrom(MAX_DATAGRAM)
         except BlockingIOError:

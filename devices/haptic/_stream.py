@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -143,7 +144,9 @@ class HapticPose:
         and the translation is :attr:`position`.
         """
         # on Python floats (the same IEEE arithmetic as numpy's scalars, at a fraction of their cost)
-        w, x, y, z = (self.quaternion / np.linalg.norm(self.quaternion)).tolist()
+        w, x, y, z = self.quaternion.tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
         px, py, pz = self.position.tolist()
         return np.array([
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y), px],
@@ -341,6 +344,7 @@ class HapticStream:
         self._send_lock = threading.Lock()
         self._socket: socket.socket | None = None
         self._thread: threading.Thread | None = None
+        self._poller: Any = None  # select.poll of the socket without a receive thread
         self._stop = threading.Event()
         self._listeners: list[Callable[[HapticPose], Any]] = []
         self._reset()
@@ -379,6 +383,8 @@ class HapticStream:
             self._thread.start()
         else:
             self._socket.setblocking(False)  # polled: every read returns at once
+            self._poller = select.poll()  # tells whether anything waits
+            self._poller.register(self._socket, select.POLLIN)
         logger.debug("haptic stream listening on %s:%d", *self._address)
         return self
 
@@ -495,7 +501,7 @@ class HapticStream:
 
     def _poll(self, timeout: float = 0.0) -> int:
         sock = self._socket
-        return 0 if sock is None else receive_waiting(sock, self._take, timeout, _OWNER)
+        return 0 if sock is None else receive_waiting(sock, self._take, timeout, _OWNER, self._poller)
 
     def _take(self, data: bytes, sender: tuple) -> None:
         self._handle(data, sender, self._clock.now())

@@ -16,6 +16,7 @@ import numpy as np
 from ftkit.validation import check_integer, check_positive
 from ftkit.clock import check_clock
 from ftkit.conditioning._flags import INVALID_FLAGS
+from ftkit.frames._transforms import _single_pose_rows
 from ftkit.protocols import CLUTCH_BUTTON, DEADMAN_BUTTON
 from ftkit.teleop._limits import SafetyLimits, limit_pose_step, relative_angle
 from ftkit.teleop._policy import FeatureSpec, TargetSmoother, check_model
@@ -67,6 +68,10 @@ _SENSOR_FAULTS = int(SENSOR_FAULTS)
 _POSE_FAULTS = int(Fault.HAPTIC_STALE | Fault.HAPTIC_INVALID)
 _HOLDING_FAULTS = int(CONDITION_FAULTS | LATCHED_FAULTS)
 _ZERO3 = np.zeros(3)
+_RECORDER_FAULT = int(Fault.RECORDER)
+_COMMANDER_OF = {TeleopState.ENGAGED: int(Commander.OPERATOR), TeleopState.POLICY: int(Commander.POLICY)}
+_NO_COMMANDER = int(Commander.NONE)
+_IS_MAPPING: dict[type, bool] = {}  # whether a type of device stats is a Mapping (else its vars are the counters)
 
 
 @runtime_checkable
@@ -637,8 +642,7 @@ class TeleopLoop:
     @property
     def commander(self) -> Commander:
         """Who is in control now."""
-        return {TeleopState.ENGAGED: Commander.OPERATOR, TeleopState.POLICY: Commander.POLICY}.get(
-            self._state, Commander.NONE)
+        return Commander(_COMMANDER_OF.get(self._state, _NO_COMMANDER))
 
     @property
     def events(self) -> list[TeleopEvent]:
@@ -725,11 +729,15 @@ class TeleopLoop:
     @staticmethod
     def _counters(device: Any) -> dict | None:
         """The device's counters now (a dict), or None when it has none or they cannot be read."""
-        from collections.abc import Mapping
-
         try:
             stats = device.stats
-            return dict(stats) if isinstance(stats, Mapping) else vars(stats)
+            kind = type(stats)
+            mapping = _IS_MAPPING.get(kind)
+            if mapping is None:
+                from collections.abc import Mapping
+
+                mapping = _IS_MAPPING[kind] = issubclass(kind, Mapping)
+            return dict(stats) if mapping else vars(stats)
         except Exception:  # noqa: BLE001 - no stats, or a device whose stats fail: nothing to watch
             return None
 
@@ -743,9 +751,16 @@ class TeleopLoop:
             entry[2] = after
             if before is None:
                 continue
-            for key, value in after.items():
-                old = before.get(key)
-                if type(value) is int and type(old) is int and value > old and key not in TRAFFIC_COUNTERS:
+            try:  # the counters that moved, found at C speed (the traffic counters move every cycle)
+                moved = [key for key, _ in after.items() - before.items() if key not in TRAFFIC_COUNTERS]
+            except TypeError:  # a value that cannot be hashed: look at them all
+                moved = [key for key in after if key not in TRAFFIC_COUNTERS]
+            if len(moved) > 1:
+                order = {key: i for i, key in enumerate(after)}
+                moved.sort(key=order.__getitem__)
+            for key in moved:
+                value, old = after[key], before.get(key)
+                if type(value) is int and type(old) is int and value > old:
                     self._note(f"{name}.{key}", f"+{value - old}, {value} in all", "force", value - old)
             if name == "haptic" and type(after.get("received")) is int:
                 self._watch_rate(after["received"], now)
@@ -1279,7 +1294,7 @@ class TeleopLoop:
         if not math.isfinite(ts):
             self.counts["recorder.skipped"] += 1
             return
-        if self._faults & Fault.RECORDER and now - self._recorder_failed_at >= self.recorder_retry_s:
+        if self._faults & _RECORDER_FAULT and now - self._recorder_failed_at >= self.recorder_retry_s:
             self._retry_recorder(now)
         names = self._rec_names
         values = {
@@ -1292,7 +1307,7 @@ class TeleopLoop:
             "buttons": self._last_buttons,
             "target_q": self._nan_q if self.last_target is None else self.last_target,
             "target_pose": self._last_target_pose,
-            "commander": int(self.commander),
+            "commander": _COMMANDER_OF.get(self._state, _NO_COMMANDER),
             "status": self.status,
             "prediction": self._nan_q if prediction is None else prediction,
         }
@@ -1381,8 +1396,6 @@ class TeleopLoop:
 
     def _check_pose(self, hs: Any, now: float) -> tuple[np.ndarray, int] | None:
         """The handle's pose and buttons, or None (a fault raised, or no pose yet)."""
-        from ftkit.frames._transforms import _single_pose_rows
-
         timeout = self.limits.haptic_timeout_s
         if hs is None:
             if now - self._t_start > timeout:
@@ -1398,7 +1411,8 @@ class TeleopLoop:
         if not math.isfinite(ts) or ts > now + timeout:
             self._raise_fault(Fault.HAPTIC_INVALID, f"handle pose stamped {ts!r} s at {now:.4f} s")
             return None
-        if not isinstance(buttons, numbers.Integral) or isinstance(buttons, bool) or buttons < 0:
+        if type(buttons) is not int and (not isinstance(buttons, numbers.Integral) or isinstance(buttons, bool)) \
+                or buttons < 0:
             self._raise_fault(Fault.HAPTIC_INVALID, f"buttons must be a non-negative integer, got {buttons!r:.40}")
             return None
         if T.shape != (4, 4) or _single_pose_rows(T) is None:

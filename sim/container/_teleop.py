@@ -190,6 +190,7 @@ class _Hand:
         self.device = device
         self.t_press: float | None = None
         self.R0: np.ndarray | None = None
+        self._R_left = self._R_right = np.eye(3)
         self.drift = np.zeros(3)
         self._last_t: float | None = None
         self._released = False
@@ -204,36 +205,41 @@ class _Hand:
     def __call__(self, t_device: float, force: np.ndarray, torque: np.ndarray) -> tuple:
         now = self.link.clock.now()
         tau = now - self.link.origin
-        self.felt.append((tau, float(force[0]), float(force[1]), float(force[2])))
-        w = self.device.last_wrench() if self.device is not None else None
-        if w is not None and w.seq != self._last_seq:
-            self._last_seq = w.seq
-            self.rendered[w.seq] = time.perf_counter()
+        fx, fy, fz = force.tolist()
+        self.felt.append((tau, fx, fy, fz))
+        if self.device is not None:
+            w = self.device.last_wrench()
+            if w is not None and w.seq != self._last_seq:
+                self._last_seq = w.seq
+                self.rendered[w.seq] = time.perf_counter()
         dt = 0.0 if self._last_t is None else now - self._last_t
         self._last_t = now
+        R = None
         if self.t_press is None:
-            if self._pause or tau + 1e-9 < self.press_at or not float(force @ force) > 0.0:
+            if self._pause or tau + 1e-9 < self.press_at or not fx * fx + fy * fy + fz * fz > 0.0:
                 self._pause = False
                 return self._rest, self._q_rest, 0
             self.t_press = tau
-            self.R0 = self.link.sensor_pose()[:3, :3]
+            R = self.R0 = self.link.sensor_pose()[:3, :3]
+            R_hb = self.R_hb
+            self._R_left, self._R_right = R_hb @ R, R.T @ R_hb.T  # the handle's rotation: left @ Rs @ right
         if self.teacher is None:  # a policy: let go one period after the press
             if not self._released and now - self._last_t_press_clock() <= 0.0:
                 return self._rest, self._q_rest, 1 << DEADMAN_BUTTON
             self._released = True
             return self._rest, self._q_rest, 0
-        R = self.link.sensor_pose()[:3, :3]
+        if R is None:
+            R = self.link.sensor_pose()[:3, :3]
         R_hb = self.R_hb
-        down = R.T @ np.array([0.0, 0.0, -1.0])
-        # the operator pictures the felt force in the box's axes, and sees the box's tilt
-        percept = Percept(tau - self.t_press, R.T @ (R_hb.T @ force), R.T @ (R_hb.T @ torque), down[:2])
+        # the operator pictures the felt force in the box's axes, and sees the box's tilt (down = R.T @ -z)
+        M = R.T @ R_hb.T
+        percept = Percept(tau - self.t_press, M @ force, M @ torque, -R[2, :2])
         step = dt if dt > 0 else 0.01
-        u = self.teacher.tilt(percept, step)
-        Rs = _rotvec_matrix(np.array([u[1], -u[0], 0.0]))
+        u0, u1 = self.teacher.tilt(percept, step).tolist()
+        Rs = _rotvec_matrix(np.array([u1, -u0, 0.0]))
         a = math.exp(-step / 0.5)
         self.drift = a * self.drift + math.sqrt(1 - a * a) * self.rng.normal(0.0, 0.0005, 3)
-        R0 = self.R0
-        R_h = R_hb @ R0 @ Rs @ R0.T @ R_hb.T
+        R_h = self._R_left @ Rs @ self._R_right
         buttons = 1 << DEADMAN_BUTTON
         if self._blink:  # let go for this period: the next one presses again
             self._blink = False
@@ -281,11 +287,12 @@ class _Stream:
         return self.stream.latest_pose()
 
     def send_wrench(self, force: Any, torque: Any = None) -> int:
+        if not self.probe:
+            seq = self.last_seq = self.stream.send_wrench(force, torque)
+            return seq
         t0 = time.perf_counter()
-        seq = self.stream.send_wrench(force, torque)
-        self.last_seq = seq
-        if self.probe:
-            self.sent[seq] = (self.link.last_source_time, t0, time.perf_counter())
+        seq = self.last_seq = self.stream.send_wrench(force, torque)
+        self.sent[seq] = (self.link.last_source_time, t0, time.perf_counter())
         return seq
 
 
