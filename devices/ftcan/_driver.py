@@ -513,7 +513,7 @@ class FTSensor:
     def _make_sample(
         self, status: StatusFlags, gauges: np.ndarray, frames: list, now: float, latency: float
     ) -> Sample:
-        received = max(f.timestamp for f in frames)
+        received = max([f.timestamp for f in frames])
         wide = gauges.astype(np.float64)  # exact: int16 values
         code = int(status)  # plain ints on the per-sample path: IntFlag arithmetic is slow
         g = gauges.tolist()

@@ -346,13 +346,15 @@ class HapticCodec:
         signed = self._signing is not None
         msgid = layout.msgid
         with self._lock:
-            self._catch_up()
             frame = bytearray(_HEADER_V2.pack(_MARKER_V2, len(body), _IFLAG_SIGNED if signed else 0, 0, mav.seq,
                                               mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16))
             frame += body
             frame += _CRC16.pack(self._crc(bytes(frame[1:]) + layout.crc_extra))
             if signed:
                 signing = mav.signing
+                now = signing_time_now()  # _catch_up: never behind the real-time clock
+                if now > signing.timestamp:
+                    signing.timestamp = now
                 frame += _LINK_TIMESTAMP.pack(signing.link_id, signing.timestamp)[:7]
                 digest = self._keyed.copy()
                 digest.update(frame)

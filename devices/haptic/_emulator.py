@@ -1112,7 +1112,8 @@ class HapticEmulator:
                 for name, n in injected.items():
                     self._counts[name] += n
             self._history.append((t, *force, *torque))
-            self._cond.notify_all()
+            if self._threaded:  # without a receive thread nobody waits on the condition: they poll
+                self._cond.notify_all()
         return last
 
     @staticmethod
@@ -1179,7 +1180,8 @@ class HapticEmulator:
             else:
                 self._gate.commit(verdict)
                 self._accept(verdict.message, received)
-            self._cond.notify_all()
+            if self._threaded:  # without a receive thread nobody waits on the condition: they poll
+                self._cond.notify_all()
 
     def _accept(self, message: Any, received: float) -> None:
         """Take a wrench from the host (the lock is held)."""

@@ -729,7 +729,8 @@ class HapticStream:
                         pose = None
             self._counts[kind] += 1
             listeners = self._listeners if pose is not None else ()
-            self._cond.notify_all()
+            if self._threaded:  # without a receive thread nobody waits on the condition: they poll
+                self._cond.notify_all()
         for callback in listeners:
             try:
                 callback(pose)

@@ -191,7 +191,8 @@ class _Hand:
         self.t_press: float | None = None
         self.R0: np.ndarray | None = None
         self._R_left = self._R_right = np.eye(3)
-        self.drift = np.zeros(3)
+        self.drift = [0.0, 0.0, 0.0]  # the handle's positional drift (m, base axes), on Python floats
+        self._R_hb_rows = np.asarray(R_hb, dtype=np.float64).tolist()
         self._last_t: float | None = None
         self._released = False
         self._pause = False
@@ -238,13 +239,19 @@ class _Hand:
         u0, u1 = self.teacher.tilt(percept, step).tolist()
         Rs = _rotvec_matrix(np.array([u1, -u0, 0.0]))
         a = math.exp(-step / 0.5)
-        self.drift = a * self.drift + math.sqrt(1 - a * a) * self.rng.normal(0.0, 0.0005, 3)
+        b = math.sqrt(1 - a * a)
+        self.drift = [a * d + b * n for d, n in zip(self.drift, self.rng.normal(0.0, 0.0005, 3).tolist())]
         R_h = self._R_left @ Rs @ self._R_right
         buttons = 1 << DEADMAN_BUTTON
         if self._blink:  # let go for this period: the next one presses again
             self._blink = False
             buttons = 0
-        return self._rest + R_hb @ self.drift, _wxyz(R_h), buttons
+        dx, dy, dz = self.drift
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._R_hb_rows
+        x0, y0, z0 = HANDLE_REST
+        position = [x0 + (a0 * dx + a1 * dy + a2 * dz), y0 + (b0 * dx + b1 * dy + b2 * dz),
+                    z0 + (c0 * dx + c1 * dy + c2 * dz)]
+        return position, _wxyz(R_h), buttons
 
     def _last_t_press_clock(self) -> float:
         return self.link.origin + self.t_press
