@@ -11,7 +11,8 @@
 # read-only, creates vcan0, runs the suite with this same Python, and writes the
 # results to a scratch folder shared read-write; tests marked realtime (a loop
 # that must keep the wall clock against a MuJoCo world) are left out there, the
-# emulated CPU being 20-50 times too slow for them.  Software emulation is used
+# emulated CPU being 20-50 times too slow for them (their lockstep twins, which
+# no CPU speed changes, run there).  Software emulation is used
 # (--disable-kvm): /dev/kvm here is a nested hypervisor under which a stock
 # kernel does not boot.  A boot plus the suite takes one to three minutes.
 #

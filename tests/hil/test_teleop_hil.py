@@ -231,8 +231,11 @@ _NO_VCAN = "needs vcan0 (/sys/class/net/vcan0 is missing; see tools/vcan_tests.s
 _VCAN_MARKS = [pytest.mark.vcan, pytest.mark.skipif(_NO_VCAN is not None, reason=str(_NO_VCAN))]
 
 
-@pytest.fixture(params=["virtual", "multicast", pytest.param("vcan", marks=[*_VCAN_MARKS, pytest.mark.realtime]),
-                        "virtual-lockstep", "multicast-lockstep", pytest.param("vcan-lockstep", marks=_VCAN_MARKS)])
+# One node per link for the module: the teleoperation (2) uses it first, then (3) pulls it (an emulated
+# VM spends a minute starting each process; the host resets the world for each run).
+@pytest.fixture(scope="module", params=[
+    "virtual", "multicast", pytest.param("vcan", marks=[*_VCAN_MARKS, pytest.mark.realtime]),
+    "virtual-lockstep", "multicast-lockstep", pytest.param("vcan-lockstep", marks=_VCAN_MARKS)])
 def node(request, files):
     kind, _, lockstep = request.param.partition("-")
     if kind == "multicast":
