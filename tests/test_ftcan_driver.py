@@ -502,6 +502,40 @@ def test_a_swapped_reply_whose_second_frame_did_not_change_is_read_whole(rig):
     assert after.timeouts == before.timeouts == 0 and after.duplicates == before.duplicates
 
 
+@pytest.mark.parametrize("clock", ["wall", "simulated"])
+def test_a_reading_is_stamped_when_its_reply_reached_the_bus_not_when_it_was_read(rig, clock, monkeypatch):
+    """On a loaded host the reply waits for the reading thread: the reading is as old as its frames.
+
+    The thread gets to run 20 ms after each gauge frame came in (each keeps the timestamp the bus gave
+    it on arrival), so a reading takes 40 ms; on the wall clock its stamp is its last frame's arrival.
+    """
+    from ftkit.clock import WALL_CLOCK, SimulatedClock
+
+    host_clock = WALL_CLOCK if clock == "wall" else SimulatedClock(start=5.0)
+    sensor = FTSensor(rig.host_bus, clock=host_clock, timeout=1.0)
+    recv = rig.host_bus.recv
+
+    def late_recv(timeout=None):
+        msg = recv(timeout=timeout)
+        if msg is not None and msg.arbitration_id & 0xF in (0x0, 0x1):
+            time.sleep(0.02)
+        return msg
+
+    monkeypatch.setattr(rig.host_bus, "recv", late_recv)
+    try:
+        for _ in range(3):
+            before = WALL_CLOCK.now()
+            sample = sensor.read()
+            after = WALL_CLOCK.now()
+            assert after - before >= 0.04 and sample.latency >= 0.04
+            if clock == "wall":  # the last frame arrived within the first 20 ms: long before the read ended
+                assert before <= sample.timestamp <= after - 0.015, (before, sample.timestamp, after)
+            else:
+                assert sample.timestamp == 5.0  # a simulated clock: stamped when read, as it was
+    finally:
+        sensor.close()
+
+
 def test_a_node_that_swaps_gauge_frames_reads_back(rig):
     """The host used to take base|0x1 before base|0x0 for a straggler and time out."""
     rig.node.inject_faults(swap_gauges_every=2)

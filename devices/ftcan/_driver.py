@@ -44,7 +44,7 @@ from devices.ftcan._codec import (
 )
 from devices.ftcan._errors import SensorError, SensorIOError, SensorSaturated, SensorTimeout
 from ftkit.validation import check_array, check_integer, check_positive
-from ftkit.clock import Clock, check_clock
+from ftkit.clock import Clock, WallClock, check_clock
 
 __all__ = ["FTSensor", "Sample", "SensorStats", "FAULT_BITS", "is_fault"]
 
@@ -377,6 +377,8 @@ class FTSensor:
             raise TypeError(f"recorder must be callable (e.g. a can.Logger), got {recorder!r}")
         self._recorder = recorder
         self._clock = check_clock(clock)
+        # on the machine's clock a reply's bus timestamp (the kernel's, for SocketCAN) places the sample
+        self._stamp_from_bus = isinstance(self._clock, WallClock)
         self._units_given = (
             None if force_unit is None else _enum(force_unit, ForceUnit, "force_unit"),
             None if torque_unit is None else _enum(torque_unit, TorqueUnit, "torque_unit"),
@@ -483,7 +485,12 @@ class FTSensor:
         Returns
         -------
         Sample
-            Stamped with :attr:`clock` when the reply's last frame is read.
+            On the wall clock, stamped when the reply's last frame reached
+            the bus (its receive timestamp: the kernel's for SocketCAN),
+            which on a loaded host can be well before this thread read it:
+            the node sent the reading then, and a recording placed on these
+            stamps keeps its time base however late the frames were read.
+            On any other clock (a simulated one), stamped when read.
 
         Raises
         ------
@@ -502,6 +509,12 @@ class FTSensor:
             frames, latency = self._transact(Opcode.READ_GAUGES, request=self._gauge_request,
                                              resync=self._unanswered)
             now = self._clock.now()
+            if self._stamp_from_bus:
+                # seconds the reply waited on the bus for this thread; only a wait inside the exchange counts
+                # (a bus without timestamps, or another clock's, leaves the stamp at the read)
+                waited = _bus_time() - max(f.timestamp for f in frames)
+                if 0.0 < waited < latency:
+                    now -= waited
             status, gauges = decode_gauges(*frames)
             sample = self._make_sample(status, gauges, frames, now, latency)
             if int(status) & _CAN_BUS_ERROR:
