@@ -28,6 +28,7 @@ Usage::
     python bench/teleop.py                    # 60 s per wall row, 8 demonstrations
     python bench/teleop.py --seconds 10 --load
     python bench/teleop.py --skip-wall --full --workers 2
+    python bench/teleop.py --skip-wall --repeat 3   # the ratio's median over three back-to-back runs
 
 The machine is shared: figures are medians and percentiles of one run, and
 the load average is printed with them.
@@ -421,27 +422,35 @@ def wall_rows(calibration: CalibrationFile, seconds: float, can: str, label: str
 
 
 def sim_rows(calibration: CalibrationFile, n_positions: int, per_position: int, workers: int,
-             time_limit: float) -> list[str]:
+             time_limit: float, repeat: int = 1) -> list[str]:
     config = BoxConfig()
+    W = 52 if repeat > 1 else 44  # the path column
     jobs = _jobs(n_positions, per_position, 0, time_limit, calibration, config)
-    w0 = time.perf_counter()
-    base = baseline_collect(jobs, workers)
-    t_base = time.perf_counter() - w0
-    w0 = time.perf_counter()
-    demos = collect_demonstrations(n_positions=n_positions, per_position=per_position, seed=0, time_limit=time_limit,
-                                   calibration=calibration, workers=workers)
-    t_dev = time.perf_counter() - w0
-    sim_base = sum(n for n, _ in base) / FS + len(base) * 1.0
-    sim_dev = sum(d.n_samples for d in demos) / FS + len(demos) * 1.0
-    ok_base, ok_dev = sum(s for _, s in base), sum(bool(d.labels["success"]) for d in demos)
-    return [f"simulated clock, {len(jobs)} demonstrations ({n_positions} x {per_position}), {workers} worker(s) "
-            f"(load average {os.getloadavg()[0]:.1f})",
-            f"{'path':44s} {'real s':>8s} {'demos/min':>10s} {'sim s/real s':>12s} {'emptied':>8s}",
-            f"{'in-process (the deleted loop, baseline)':44s} {t_base:8.1f} {60 * len(base) / t_base:10.1f} "
-            f"{sim_base / t_base:12.2f} {ok_base:8d}",
-            f"{'through the devices (CAN, MAVLink, loop)':44s} {t_dev:8.1f} {60 * len(demos) / t_dev:10.1f} "
-            f"{sim_dev / t_dev:12.2f} {ok_dev:8d}",
-            f"{'ratio devices / in-process (target <= 2)':44s} {t_dev / t_base:8.2f}"]
+    out = [f"simulated clock, {len(jobs)} demonstrations ({n_positions} x {per_position}), {workers} worker(s) "
+           f"(load average {os.getloadavg()[0]:.1f})",
+           f"{'path':{W}s} {'real s':>8s} {'demos/min':>10s} {'sim s/real s':>12s} {'emptied':>8s}"]
+    ratios = []
+    for run in range(repeat):  # the two paths one after the other, `repeat` times: a shared machine's load moves
+        w0 = time.perf_counter()
+        base = baseline_collect(jobs, workers)
+        t_base = time.perf_counter() - w0
+        w0 = time.perf_counter()
+        demos = collect_demonstrations(n_positions=n_positions, per_position=per_position, seed=0,
+                                       time_limit=time_limit, calibration=calibration, workers=workers)
+        t_dev = time.perf_counter() - w0
+        sim_base = sum(n for n, _ in base) / FS + len(base) * 1.0
+        sim_dev = sum(d.n_samples for d in demos) / FS + len(demos) * 1.0
+        ok_base, ok_dev = sum(s for _, s in base), sum(bool(d.labels["success"]) for d in demos)
+        tag = f" (run {run + 1})" if repeat > 1 else ""
+        ratios.append(t_dev / t_base)
+        out += [f"{'in-process (the deleted loop, baseline)' + tag:{W}s} {t_base:8.1f} {60 * len(base) / t_base:10.1f} "
+                f"{sim_base / t_base:12.2f} {ok_base:8d}",
+                f"{'through the devices (CAN, MAVLink, loop)' + tag:{W}s} {t_dev:8.1f} {60 * len(demos) / t_dev:10.1f} "
+                f"{sim_dev / t_dev:12.2f} {ok_dev:8d}"]
+    out.append(f"{'ratio devices / in-process (target <= 2)':{W}s} {ratios[0]:8.2f}" if repeat == 1 else
+               f"{'ratio devices / in-process (target <= 2)':{W}s} {float(np.median(ratios)):8.2f} median of "
+               f"{', '.join(f'{r:.2f}' for r in ratios)} (load average {os.getloadavg()[0]:.1f} at the end)")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -455,6 +464,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time-limit", type=float, default=None, help="s (default: 20, or 40 with --full)")
     parser.add_argument("--skip-wall", action="store_true")
     parser.add_argument("--skip-sim", action="store_true")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="simulated clock: run both paths this many times, one after the other (default: 1)")
     args = parser.parse_args(argv)
     import logging
 
@@ -474,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_sim:
         positions, per = (11, 20) if args.full else args.demos
         limit = args.time_limit if args.time_limit is not None else (40.0 if args.full else 20.0)
-        lines += [""] + sim_rows(calibration, positions, per, args.workers, limit)
+        lines += [""] + sim_rows(calibration, positions, per, args.workers, limit, max(1, args.repeat))
     print("\n".join(lines))
     return 0
 
