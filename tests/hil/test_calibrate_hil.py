@@ -107,9 +107,10 @@ def _in_processes(impact_csv: Path, tmp_path: Path) -> tuple[int, str, str, floa
     return host.returncode, host.stdout, host.stderr, rate
 
 
-# The vcan run records live on the wall clock (50 Hz) and is marked realtime: in tools/vcan_tests.sh's
-# software-emulated VM the node's timing jitter moved the fundamental found by 1 % (7.571 Hz against 7.496)
-# on an otherwise idle host, so it runs where vcan0 is the host's own.
+# The vcan run records live on the wall clock (50 Hz) and is marked realtime: in the kernels
+# tools/vcan_tests.sh boots it does not keep time (in QEMU's software emulation the node's timing jitter
+# moved the fundamental found by 1 %, 7.571 Hz against 7.496, on an otherwise idle host; in User-Mode
+# Linux a 67 ms gap lost a sample), so it runs where vcan0 is the host's own.
 @pytest.fixture(params=["virtual", pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.realtime])])
 def link(request):
     if request.param == "vcan" and not VCAN.exists():

@@ -12,17 +12,17 @@ in the strategy teacher's hand, and commands the arm across the link.
 - ``vcan`` (marked ``vcan``, run by ``tools/vcan_tests.sh``): the node is ``python -m sim.container node
   --can socketcan:vcan0``, the host ``python -m sim.container remote --can socketcan:vcan0`` in another
   process; pulling the node is SIGKILL.  It runs in real time (marked ``realtime`` too), so
-  ``tools/vcan_tests.sh`` leaves it out in its software-emulated VM, where the node answered the arm's
-  requests later than the 0.5 s a real arm allows (both runs stopped on ARM_ERROR); it runs where vcan0 is
-  the host's own.
+  ``tools/vcan_tests.sh`` leaves it out in the kernel it boots (in QEMU's software emulation the node
+  answered the arm's requests later than the 0.5 s a real arm allows, both runs stopping on ARM_ERROR; in
+  User-Mode Linux every system call costs about 0.2 ms); it runs where vcan0 is the host's own.
 - ``multicast``: the same two processes on python-can's ``udp_multicast`` interface (a bus across
   processes without a kernel module), where it works: it needs ``msgpack`` (in the test extra) and
   multicast on loopback; skipped otherwise.
 - each of the three again in lockstep (``-lockstep``): the node on ``--clock host``, the host on
   ``--clock simulated`` (the host sets the node's clock over the arm link before each period; every frame
   and datagram still crosses the bus and the socket).  Nothing then depends on either process's speed, so
-  ``vcan-lockstep`` is *not* marked ``realtime``: it is the pair that runs on vcan0 in the software-emulated
-  VM of ``tools/vcan_tests.sh``.  Pulling the node is the same SIGKILL (or ``kill()``) at a real time; the
+  ``vcan-lockstep`` is *not* marked ``realtime``: it is the pair that runs on vcan0 in the kernel
+  ``tools/vcan_tests.sh`` boots (UML or QEMU).  Pulling the node is the same SIGKILL (or ``kill()``) at a real time; the
   world's time it happened at is then unknown to the test, and the checks are against the last sample
   recorded: the loop finds the node silent at the next period's request (1 s of real time later) and is
   safe and stopped in that period, on the world's time.
