@@ -262,3 +262,41 @@ def test_container_teleop_bad_options(calibration):
         ContainerTeleop({"filter": None})
     with pytest.raises(ValueError, match="INTERFACE:CHANNEL"):
         ContainerTeleop(calibration, can="vcan0")
+
+
+def test_what_the_haptic_stream_drops_mid_demonstration_is_an_event_of_the_recording(runtime):
+    """The runtime's haptic device is watched: datagrams it drops become the loop's events, with their time.
+
+    (``_Stream``, the runtime's wrapper that notes each wrench's counter, once hid the stream's counters
+    from the loop, and a demonstration recorded garbage and unsigned poses as nothing at all.)
+    """
+    import socket
+
+    rt = runtime
+    teacher = make_teacher("strategy", rt.config, np.random.default_rng(3))
+
+    class Intruder:
+        """The teacher, and beside it another process on loopback sending the stream what it must drop."""
+
+        def __init__(self):
+            self.calls, self.sock = 0, socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+        def __getattr__(self, name):
+            return getattr(teacher, name)
+
+        def tilt(self, *args, **kwargs):
+            self.calls += 1
+            if self.calls == 250:  # 1.5 s after the press: recording
+                self.sock.sendto(b"\xfd not a MAVLink frame", rt.stream.address)
+            return teacher.tilt(*args, **kwargs)
+
+    intruder = Intruder()
+    try:
+        d = rt.run_trial(intruder, INITIAL_POSITIONS[0], time_limit=10.0, rng=np.random.default_rng(3))
+    finally:
+        intruder.sock.close()
+    assert intruder.calls > 250 and rt.last_report.stream["malformed"] >= 1
+    kinds = d.events.kind.tolist()
+    assert "haptic.malformed" in kinds, kinds
+    t = d.events.t[kinds.index("haptic.malformed")]
+    assert d.t[0] <= t <= d.t[-1]

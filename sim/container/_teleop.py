@@ -293,6 +293,11 @@ class _Stream:
     def latest_pose(self) -> Any:
         return self.stream.latest_pose()
 
+    @property
+    def stats(self) -> Any:
+        """The stream's counters: the loop watches them (garbage, unsigned, foreign senders... become events)."""
+        return self.stream.stats
+
     def send_wrench(self, force: Any, torque: Any = None) -> int:
         if not self.probe:
             seq = self.last_seq = self.stream.send_wrench(force, torque)
