@@ -24,7 +24,6 @@ the demonstration, its ``box`` and ``ball`` channels from the node's state repli
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import sys
@@ -160,6 +159,7 @@ def run_remote(
         _Stream,
         _Trial,
         demo_channels,
+        run_lockstep,
     )
     from sim.container._world import HOME_Q, BoxConfig
 
@@ -251,8 +251,9 @@ def run_remote(
 
         try:
             if lockstep:
-                _lockstep(loop, until, arm=arm, clock=host_clock, device=device, stream=stream, haptic=haptic,
-                          origin=origin, period=1.0 / haptic_rate_hz, ratio=ratio)
+                run_lockstep(loop, clock=host_clock, device=device, stream=stream, haptic=haptic, origin=origin,
+                             period=1.0 / haptic_rate_hz, ratio=ratio, done=lambda: trial.done,
+                             after_motion=lambda: until(loop), set_node_clock=_node_clock_setter(arm, origin))
             else:
                 loop.run(until=until)
         finally:
@@ -292,39 +293,28 @@ def run_remote(
                 logger.exception("closing the remote teleoperation")
 
 
-def _lockstep(loop: Any, until: Callable[[Any], bool], *, arm: Any, clock: Any, device: Any, stream: Any,
-              haptic: Any, origin: float, period: float, ratio: int) -> None:
-    """Drive `loop` on the host's simulated clock, the node's set to the same time before each period.
+def _node_clock_setter(arm: Any, origin: float) -> Callable[[float], None]:
+    """``set_node_clock`` for :func:`run_lockstep`: the node takes the host's time, until it is silent.
 
-    As :meth:`ContainerTeleop._lockstep`, with the node's clock set over the arm link first.  A node that
-    does not answer is not this function's to judge: the loop's own watchdogs find it silent (the sensor
-    read times out, the arm's requests fail) and it stops; until it does the clock moves on.
+    A node that does not answer is not this function's to judge: the loop's own watchdogs find it silent
+    (the sensor read times out, the arm's requests fail) and it stops; until it does the clock moves on.
     """
     from sim.container._armlink import ArmLinkTimeout
-    from sim.container._teleop import IO_TIMEOUT_S as LOCKSTEP_IO_S
 
-    node_gone = False
-    for j in itertools.count():
-        t = origin + j * period
-        clock.set(t)
-        if not node_gone:
-            try:
-                arm.set_clock(t)
-            except ArmLinkTimeout as exc:  # once silent, a SIGKILLed node stays so: not asked again
-                logger.warning("the node did not take the clock at %.3f s (%s): the loop's watchdogs take over",
-                               t - origin, exc)
-                node_gone = True
-        if j % ratio == 0:
-            sent = haptic.last_seq
-            loop.force_cycle()
-            if haptic.last_seq != sent:
-                device.wait_for_wrench(newer_than=(haptic.last_seq - 1) % (1 << 32), timeout=LOCKSTEP_IO_S)
-        seq = device.tick()
-        if seq is not None:
-            stream.wait_for_pose(newer_than=seq - 1, timeout=LOCKSTEP_IO_S)
-        loop.motion_cycle()
-        if until(loop):
+    gone = False
+
+    def set_node_clock(t: float) -> None:
+        nonlocal gone
+        if gone:
             return
+        try:
+            arm.set_clock(t)
+        except ArmLinkTimeout as exc:  # once silent, a SIGKILLed node stays so: not asked again
+            logger.warning("the node did not take the clock at %.3f s (%s): the loop's watchdogs take over",
+                           t - origin, exc)
+            gone = True
+
+    return set_node_clock
 
 
 # ---------------------------------------------------------------------------------------------- command line

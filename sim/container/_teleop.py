@@ -308,6 +308,39 @@ class _Stream:
         return seq
 
 
+def run_lockstep(loop: TeleopLoop, *, clock: Any, device: Any, stream: Any, haptic: Any, origin: float,
+                 period: float, ratio: int, done: Callable[[], bool], after_motion: Callable[[], Any],
+                 set_node_clock: Callable[[float], Any] | None = None) -> None:
+    """Drive `loop` in lockstep on `clock` until `done()`: every message answered before the next goes.
+
+    Each device period ``j`` (clock time ``origin + j * period``): `set_node_clock` (a node in another
+    process takes the time), every `ratio`-th period the force cycle and the device's taking of its
+    wrench, then the device's pose and the loop's taking of it, the motion cycle and `after_motion`.
+    `done` is asked after the force cycle and after `after_motion`. `haptic` is the loop's
+    :class:`_Stream` (its ``last_seq``), `stream` the :class:`devices.haptic.HapticStream` under it and
+    `device` the stepped :class:`devices.haptic.HapticEmulator`.
+    """
+    for j in itertools.count():
+        t = origin + j * period
+        clock.set(t)
+        if set_node_clock is not None:
+            set_node_clock(t)
+        if j % ratio == 0:
+            sent = haptic.last_seq
+            loop.force_cycle()
+            if haptic.last_seq != sent:
+                device.wait_for_wrench(newer_than=(haptic.last_seq - 1) % (1 << 32), timeout=IO_TIMEOUT_S)
+            if done():
+                return
+        seq = device.tick()
+        if seq is not None:
+            stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
+        loop.motion_cycle()
+        after_motion()
+        if done():
+            return
+
+
 # ---------------------------------------------------------------------------------------------- one trial
 
 
@@ -895,28 +928,14 @@ class ContainerTeleop:
         return np.array(rows, dtype=np.float64).reshape(-1, 3)
 
     def _lockstep(self, loop: TeleopLoop, trial: _Trial, live: Any) -> None:
-        clock, device, stream, haptic = self.clock, self.device, self.stream, self.haptic
-        origin = self.link.origin
-        period = 1.0 / self.haptic_rate_hz
-        ratio = self._ratio
-        for j in itertools.count():
-            clock.set(origin + j * period)
-            if j % ratio == 0:
-                sent = haptic.last_seq
-                loop.force_cycle()
-                if haptic.last_seq != sent:
-                    device.wait_for_wrench(newer_than=(haptic.last_seq - 1) % (1 << 32), timeout=IO_TIMEOUT_S)
-                if trial.done:
-                    return
-            seq = device.tick()
-            if seq is not None:
-                stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
-            loop.motion_cycle()
+        def after_motion() -> None:
             trial.check(loop)
             if live is not None:
                 live(self, loop, trial)
-            if trial.done:
-                return
+
+        run_lockstep(loop, clock=self.clock, device=self.device, stream=self.stream, haptic=self.haptic,
+                     origin=self.link.origin, period=1.0 / self.haptic_rate_hz, ratio=self._ratio,
+                     done=lambda: trial.done, after_motion=after_motion)
 
     def _paced(self, loop: TeleopLoop, trial: _Trial, live: Any) -> None:
         def until(lp: TeleopLoop) -> bool:
