@@ -40,6 +40,8 @@ if [[ "${1:-}" == "--install" ]]; then
     shift
 fi
 export DEBIAN_FRONTEND=noninteractive
+# insmod and ip live in sbin, which a non-login PATH may lack
+export PATH="$PATH:/usr/sbin:/sbin"
 
 if [[ -e /sys/class/net/vcan0 ]]; then
     exec "$PYTHON" -m pytest -m vcan tests/hil "$@"
@@ -69,6 +71,7 @@ run_uml() {
     # The guest's init: hostfs root read-only, a tmpfs for what the tests write, the scratch folder shared.
     cat > "$OUT/init.sh" <<EOF
 #!/bin/sh
+export PATH="$PATH"
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 for m in drivers/net/can/dev/can-dev net/can/can net/can/can-raw drivers/net/can/vcan; do
