@@ -440,17 +440,27 @@ NEW = encode_gauges(0x20, 0, [10, 20, 30, 40, 50, 60])
     ids=["in-order", "swapped", "stale-first", "stale-second-swapped", "repeat", "repeat-swapped"],
 )
 def test_reply_frames_are_taken_in_either_order(rig, script, unmatched, duplicates):
-    node = ScriptedNode(rig, script)
-    try:
-        before = rig.sensor.stats
-        sample = rig.sensor.read()
-        after = rig.sensor.stats
-    finally:
-        node.close()
+    sample, before, after = _read_scripted(rig, script)
     assert sample.gauges.tolist() == [10, 20, 30, 40, 50, 60]
     assert after.unmatched - before.unmatched == unmatched
     assert after.duplicates - before.duplicates == duplicates
     assert after.timeouts == before.timeouts
+
+
+def _read_scripted(rig, script, *, earlier=()):
+    """One reading from a :class:`ScriptedNode` answering `script`, and the driver's stats around it.
+
+    `earlier` holds the gauges each reading before it must give (they set the driver's last reply).
+    """
+    node = ScriptedNode(rig, script)
+    try:
+        for gauges in earlier:
+            assert rig.sensor.read().gauges.tolist() == gauges
+        before = rig.sensor.stats
+        sample = rig.sensor.read()
+        return sample, before, rig.sensor.stats
+    finally:
+        node.close()
 
 
 class _Replies:
@@ -470,14 +480,8 @@ def test_a_late_copy_of_the_last_reply_is_not_taken_for_this_ones_frame(rig):
     first of this one (in a software VM's timing, six matrix rows read at opening got a row's third
     frame from the row before, and the sensor's every reading was wrong by tens of newtons).
     """
-    node = ScriptedNode(rig, _Replies([OLD[0], OLD[1]], [OLD[1], NEW[0], NEW[1]]))
-    try:
-        assert rig.sensor.read().gauges.tolist() == [1, 2, 3, 4, 5, 6]
-        before = rig.sensor.stats
-        sample = rig.sensor.read()
-        after = rig.sensor.stats
-    finally:
-        node.close()
+    sample, before, after = _read_scripted(rig, _Replies([OLD[0], OLD[1]], [OLD[1], NEW[0], NEW[1]]),
+                                           earlier=[[1, 2, 3, 4, 5, 6]])
     assert sample.gauges.tolist() == [10, 20, 30, 40, 50, 60]
     assert after.duplicates - before.duplicates == 1 and after.unmatched == before.unmatched
     assert after.timeouts == before.timeouts == 0
@@ -490,14 +494,8 @@ def test_a_swapped_reply_whose_second_frame_did_not_change_is_read_whole(rig):
     deadline: the reading is taken, late, never lost.
     """
     changed = encode_gauges(0x20, 0, [10, 2, 30, 4, 50, 6])
-    node = ScriptedNode(rig, _Replies([OLD[0], OLD[1]], [changed[1], changed[0]]))
-    try:
-        rig.sensor.read()
-        before = rig.sensor.stats
-        sample = rig.sensor.read()
-        after = rig.sensor.stats
-    finally:
-        node.close()
+    sample, before, after = _read_scripted(rig, _Replies([OLD[0], OLD[1]], [changed[1], changed[0]]),
+                                           earlier=[[1, 2, 3, 4, 5, 6]])
     assert sample.gauges.tolist() == [10, 2, 30, 4, 50, 6]
     assert after.timeouts == before.timeouts == 0 and after.duplicates == before.duplicates
 

@@ -509,14 +509,15 @@ class FTSensor:
             frames, latency = self._transact(Opcode.READ_GAUGES, request=self._gauge_request,
                                              resync=self._unanswered)
             now = self._clock.now()
+            received = max([f.timestamp for f in frames])
             if self._stamp_from_bus:
                 # seconds the reply waited on the bus for this thread; only a wait inside the exchange counts
                 # (a bus without timestamps, or another clock's, leaves the stamp at the read)
-                waited = _bus_time() - max(f.timestamp for f in frames)
+                waited = _bus_time() - received
                 if 0.0 < waited < latency:
                     now -= waited
             status, gauges = decode_gauges(*frames)
-            sample = self._make_sample(status, gauges, frames, now, latency)
+            sample = self._make_sample(status, gauges, received, now, latency)
             if int(status) & _CAN_BUS_ERROR:
                 self._count("bus_errors")
                 logger.warning("node %#x reports a CAN bus error; resetting it", self._base_id)
@@ -524,9 +525,8 @@ class FTSensor:
         return sample
 
     def _make_sample(
-        self, status: StatusFlags, gauges: np.ndarray, frames: list, now: float, latency: float
+        self, status: StatusFlags, gauges: np.ndarray, received: float, now: float, latency: float
     ) -> Sample:
-        received = max([f.timestamp for f in frames])
         wide = gauges.astype(np.float64)  # exact: int16 values
         code = int(status)  # plain ints on the per-sample path: IntFlag arithmetic is slow
         g = gauges.tolist()
@@ -944,9 +944,8 @@ class FTSensor:
         t_sent = _monotonic()
         self._send(request)
         got: list[can.Message | None] = [None] * len(expected)  # the reply's frames, in protocol order
-        # whether each frame taken repeats the last reply's: it may be a late copy of that reply's frame
-        repeats = [False] * len(expected)
-        held: list[can.Message | None] = [None] * len(expected)  # frames put aside as such copies
+        # frames put aside as late copies of the last reply's (see below), each slot's until its own comes
+        held: list[can.Message | None] = [None] * len(expected)
         missing = len(expected)
         while missing or marker is not None:
             remaining = deadline - _monotonic()
@@ -995,15 +994,15 @@ class FTSensor:
                 if held[index] is not None:  # the frame put aside was a late copy indeed
                     self._count("duplicates")
                     held[index] = None
-                repeat = repeats[index] = self._is_repeat(msg)
-                if not repeat:
+                if not self._is_repeat(msg):
                     # The node sends a reply's frames in order, each reply after the last one's: a frame
                     # of this reply's that repeats none of the last one's proves that a later-slot frame
                     # taken before it, and repeating the last reply, was a late copy of that reply's
                     # (a duplicate sent after this request went out) and not this reply's own.
                     for later in range(index + 1, len(got)):
-                        if repeats[later]:  # counted as a duplicate when the slot's own frame comes
-                            held[later], got[later], repeats[later] = got[later], None, False
+                        frame = got[later]
+                        if frame is not None and self._is_repeat(frame):  # a duplicate once its own comes
+                            held[later], got[later] = frame, None
                             missing += 1
             elif bytes(msg.data) == bytes(taken.data):
                 self._count("duplicates")  # a repeat of a frame already taken
@@ -1012,7 +1011,6 @@ class FTSensor:
                 # (a frame late from an earlier request); this one replaces it.
                 self._count("duplicates" if self._is_repeat(taken) else "unmatched")
                 got[index] = msg
-                repeats[index] = self._is_repeat(msg)
         latency = _monotonic() - t_sent
         self._last_reply = {(m.arbitration_id, bytes(m.data)) for m in got}
         self._unanswered = False  # the node answers in order: every earlier reply has come before this one
