@@ -159,6 +159,7 @@ def run_remote(
         _Stream,
         _Trial,
         demo_channels,
+        rate_ratio,
         run_lockstep,
     )
     from sim.container._world import HOME_Q, BoxConfig
@@ -166,11 +167,7 @@ def run_remote(
     if clock not in REMOTE_CLOCKS:
         raise ValueError(f"clock must be one of {REMOTE_CLOCKS}, got {clock!r}")
     lockstep = clock == "simulated"
-    ratio = haptic_rate_hz / sensor_rate_hz
-    if lockstep and (ratio < 1 or abs(ratio - round(ratio)) > 1e-9):
-        raise ValueError(f"haptic_rate_hz={haptic_rate_hz:g} must be a whole multiple of sensor_rate_hz="
-                         f"{sensor_rate_hz:g} in lockstep")
-    ratio = round(ratio)
+    ratio = rate_ratio(haptic_rate_hz, sensor_rate_hz) if lockstep else None
     can_timeout = (1.0 if lockstep else 0.05) if can_timeout is None else can_timeout
     arm_timeout = (1.0 if lockstep else 0.1) if arm_timeout is None else arm_timeout
     host_clock = SimulatedClock() if lockstep else WALL_CLOCK

@@ -308,6 +308,15 @@ class _Stream:
         return seq
 
 
+def rate_ratio(haptic_rate_hz: float, sensor_rate_hz: float) -> int:
+    """The device periods per sensor period, a whole number in lockstep (``ValueError`` otherwise)."""
+    ratio = haptic_rate_hz / sensor_rate_hz
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ValueError(f"haptic_rate_hz must be a whole multiple of sensor_rate_hz={sensor_rate_hz:g}, "
+                         f"got {haptic_rate_hz:g}")
+    return round(ratio)
+
+
 def run_lockstep(loop: TeleopLoop, *, clock: Any, device: Any, stream: Any, haptic: Any, origin: float,
                  period: float, ratio: int, done: Callable[[], bool], after_motion: Callable[[], Any],
                  set_node_clock: Callable[[float], Any] | None = None) -> None:
@@ -678,11 +687,7 @@ class ContainerTeleop:
         if haptic_rate_hz is None:
             haptic_rate_hz = self.sensor_rate_hz if simulated else max(1000.0, self.sensor_rate_hz)
         self.haptic_rate_hz = check_positive(haptic_rate_hz, "haptic_rate_hz")
-        ratio = self.haptic_rate_hz / self.sensor_rate_hz
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"haptic_rate_hz must be a multiple of sensor_rate_hz={self.sensor_rate_hz:g}, "
-                             f"got {self.haptic_rate_hz:g}")
-        self._ratio = int(round(ratio))
+        self._ratio = rate_ratio(self.haptic_rate_hz, self.sensor_rate_hz)
         if threaded is None:
             threaded = not simulated
         if not isinstance(threaded, bool):
