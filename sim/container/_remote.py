@@ -193,7 +193,7 @@ def run_remote(
         closers.append(bus.shutdown)
         arm = RemoteArm(node, arm_link_key(signing), timeout=arm_timeout)
         closers.append(arm.close)
-        if lockstep:  # the node's clock first: the sensor's opening requests are stamped on the host's time
+        if lockstep:  # start on the node's time, and find now a node that keeps its own (it refuses the clock)
             host_clock.set(arm.state().t)
             arm.set_clock(host_clock.now())
         sensor = FTSensor(bus, base_id=base_id, timeout=can_timeout, clock=host_clock)
