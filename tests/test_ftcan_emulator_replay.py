@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import threading
 import time
 import uuid
+from typing import Callable
 
 import can
 import numpy as np
 import pytest
 
 from devices.ftcan import FTSensor, SensorTimeout, default_calibration
-from devices.ftcan.emulator import _FromFirstRead, main, make_source
+from devices.ftcan.emulator import _FromFirstRead, _PerRequest, main, make_source
 
 # half a count of rounding per gauge, per axis: the node's only error with --noise 0
 BOUND = 0.5 * np.abs(default_calibration()).sum(axis=1) + 1e-9
@@ -57,8 +60,20 @@ def test_from_first_read_starts_the_replay_at_the_first_call_after_arming():
     assert [source(t)[0] for t in (3.0, 3.5, 4.25)] == [0.0, 0.5, 1.25]
 
 
+def test_per_request_time_is_k_steps_at_the_kth_call_after_arming_whatever_the_nodes_clock():
+    source = _PerRequest(lambda t: np.array([t, 0, 0, 0, 0, 0]), 0.01)
+    assert source(7.0)[0] == 0.0  # the node's check, before it runs
+    source.arm()
+    assert [source(t)[0] for t in (3.0, 3.0, 900.0, 2.0)] == [0.0, 0.01, 0.02, 0.03]
+
+
 @pytest.mark.parametrize("argv", [
     ["-c", "x", "--constant", "0,0,0,0,0,0", "--after", "0,0,0,0,0,0"],
+    ["-c", "x", "--replay", "r.csv", "--time-per-request", "0"],
+    ["-c", "x", "--replay", "r.csv", "--time-per-request", "-0.01"],
+    ["-c", "x", "--replay", "r.csv", "--time-per-request", "nan"],
+    ["-c", "x", "--replay", "r.csv", "--time-per-request", "inf"],
+    ["-c", "x", "--replay", "r.csv", "--time-per-request", "fast"],
     ["-c", "x", "--constant", "0,0,0,0,0,0", "--replay-start", "first-read"],
     ["-c", "x", "--replay", "r.csv", "--loop", "--after", "0,0,0,0,0,0"],
     ["-c", "x", "--replay", "r.csv", "--after", "0,0"],
@@ -70,8 +85,8 @@ def test_replay_usage_errors_exit_2(argv, capsys):
     assert info.value.code == 2 and "usage" in capsys.readouterr().err
 
 
-def test_the_process_entry_replays_from_the_first_read_then_plays_the_constant(ramp, capsys):
-    """The node up first, the host later: with first-read the host still reads the file's start."""
+def _node_and_host(argv: list[str], reads: Callable[[FTSensor], list]) -> tuple[int, str, list]:
+    """Run the process entry on a virtual bus with `argv`, a host in a thread doing `reads`; (status, stdout, readings)."""
     channel = f"replay-{uuid.uuid4().hex}"
     got: dict = {}
 
@@ -79,7 +94,7 @@ def test_the_process_entry_replays_from_the_first_read_then_plays_the_constant(r
         bus = can.Bus(interface="virtual", channel=channel)
         try:
             deadline = time.monotonic() + 60
-            while True:
+            while True:  # until the node started below answers
                 try:
                     sensor = FTSensor(bus, timeout=0.2)
                     break
@@ -87,10 +102,7 @@ def test_the_process_entry_replays_from_the_first_read_then_plays_the_constant(r
                     if time.monotonic() > deadline:
                         raise
             with sensor:
-                time.sleep(0.5)  # a replay from "ready" would be half-way through by now
-                got["first"] = sensor.read().wrench
-                time.sleep(1.2)  # past the file's 1 s
-                got["after"] = sensor.read().wrench
+                got["readings"] = reads(sensor)
         except Exception as exc:  # reported by the test, not lost in the thread
             got["error"] = exc
         finally:
@@ -98,10 +110,42 @@ def test_the_process_entry_replays_from_the_first_read_then_plays_the_constant(r
 
     thread = threading.Thread(target=host)
     thread.start()
-    code = main(["-i", "virtual", "-c", channel, "--replay", str(ramp), "--replay-start", "first-read",
-                 "--after", "0,0,50,0,0,0", "--noise", "0", "--duration", "4"])
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["-i", "virtual", "-c", channel, *argv])
     thread.join()
-    assert code == 0 and "error" not in got, got.get("error")
-    assert capsys.readouterr().out.startswith(f"READY base_id=0x20 interface=virtual channel={channel}")
-    assert np.all(np.abs(got["first"] - [0, 0, 10, 0, 0, 0]) <= BOUND)
-    assert np.all(np.abs(got["after"] - [0, 0, 50, 0, 0, 0]) <= BOUND)
+    assert "error" not in got, got.get("error")
+    return code, out.getvalue(), got["readings"]
+
+
+def test_the_process_entry_replays_from_the_first_read_then_plays_the_constant(ramp):
+    """The node up first, the host later: with first-read the host still reads the file's start."""
+
+    def reads(sensor: FTSensor) -> list:
+        time.sleep(0.5)  # a replay from "ready" would be half-way through by now
+        first = sensor.read().wrench
+        time.sleep(1.2)  # past the file's 1 s
+        return [first, sensor.read().wrench]
+
+    code, out, (first, after) = _node_and_host(["--replay", str(ramp), "--replay-start", "first-read",
+                                                "--after", "0,0,50,0,0,0", "--noise", "0", "--duration", "4"], reads)
+    assert code == 0 and out.startswith("READY base_id=0x20 interface=virtual channel=replay-")
+    assert np.all(np.abs(first - [0, 0, 10, 0, 0, 0]) <= BOUND)
+    assert np.all(np.abs(after - [0, 0, 50, 0, 0, 0]) <= BOUND)
+
+
+def test_the_process_entry_with_a_time_per_request_answers_each_request_at_its_tick_however_late(ramp):
+    """A host in lockstep: its k-th read is the file at k steps, whatever real time passed between reads."""
+
+    def reads(sensor: FTSensor) -> list:
+        got = []
+        for pause in (0.3, 0.0, 0.05, 0.4, 0.0):  # real time means nothing to the replay
+            time.sleep(pause)
+            got.append(sensor.read().wrench)
+        return got
+
+    code, out, got = _node_and_host(["--replay", str(ramp), "--time-per-request", "0.25", "--noise", "0",
+                                     "--duration", "4"], reads)
+    assert code == 0 and out.startswith("READY ")
+    truth = [[0, 0, 10 + 5 * k, 0, 0, 0.25 * k] for k in range(5)]  # the ramp at t = 0, 0.25, ... 1 s
+    assert np.all(np.abs(np.array(got) - truth) <= BOUND)

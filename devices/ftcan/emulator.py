@@ -9,6 +9,7 @@ Usage::
     python -m devices.ftcan.emulator --interface socketcan --channel vcan0 \\
         --replay impact.csv --replay-start first-read --after 0,0,9.81,0,0,0
     python -m devices.ftcan.emulator --channel vcan0 --function mypkg.loads:sine
+    python -m devices.ftcan.emulator --channel vcan0 --replay impact.csv --time-per-request 0.01
     python -m devices.ftcan.emulator --channel vcan0 --constant 0,0,10,0,0,0 --firmware 3.2.517
 
 The source is a constant wrench, a recording played back (``--replay``,
@@ -23,8 +24,13 @@ when the node is up (``--replay-start ready``, the default) or its first
 gauge request (``--replay-start first-read``: a host that starts later
 still reads the recording from its beginning).  It plays once and then holds
 its last value, or plays the constant ``--after FX,...,TZ``, or loops
-(``--loop``).  ``--firmware`` sets the version the
-node reports and so what it answers (before 3.7: no READ_COUNTS, READ_UNITS).
+(``--loop``).  ``--time-per-request S`` detaches the source from the
+node's clock: its time is ``k * S`` at the node's k-th gauge request
+(``t = 0`` at the first), which puts the node in lockstep with a host that
+polls every ``S`` seconds on a :class:`ftkit.clock.SimulatedClock` (a live
+calibration in a slow VM, where the node's own timing cannot be trusted).
+``--firmware`` sets the version the node reports and so what it answers
+(before 3.7: no READ_COUNTS, READ_UNITS).
 
 Once the node listens, one line ``READY base_id=0x20 interface=... channel=...``
 goes to stdout (flushed); scripts wait for it rather than sleeping.  SIGTERM
@@ -37,6 +43,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import math
 import signal
 import sys
 import threading
@@ -82,6 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="t = 0 of the recording: when the node is up (ready, the default) or at its first gauge "
              "request (first-read)",
     )
+    parser.add_argument(
+        "--time-per-request", type=_step, default=None, metavar="S",
+        help="the source's time moves S seconds per gauge request (t = 0 at the first) instead of with the "
+             "node's clock: the node in lockstep with a host that polls every S seconds on a simulated clock",
+    )
 
     node = parser.add_argument_group("node")
     node.add_argument("--base-id", type=_base_id, default=0x20, help="7-bit base identifier (default: 0x20)")
@@ -119,6 +131,16 @@ def _base_id(text: str) -> int:
         raise argparse.ArgumentTypeError(f"base id must be an integer, got {text!r}") from None
     if not 0 <= value <= 0x7F:
         raise argparse.ArgumentTypeError(f"base id must be in [0, 0x7f], got {text!r}")
+    return value
+
+
+def _step(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"time per request must be a number of seconds, got {text!r}") from None
+    if not 0.0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"time per request must be positive and finite, got {text!r}")
     return value
 
 
@@ -274,6 +296,31 @@ class _FromFirstRead:
         return self._source(t - self._origin)
 
 
+class _PerRequest:
+    """A source whose time is ``k * step`` at the k-th gauge request after :meth:`arm` (k = 0 first).
+
+    The node's clock is then ignored: a host that polls every `step` seconds of its own simulated clock
+    reads the source at its ticks' times however late each request reaches the node (a slow VM).
+    """
+
+    def __init__(self, source: Callable[[float], np.ndarray], step: float) -> None:
+        self._source, self._step = source, float(step)
+        self._armed = False
+        self._k = 0
+
+    def arm(self) -> None:
+        self._armed = True
+
+    def __call__(self, t: float) -> np.ndarray:
+        if not self._armed:  # the emulator's check of the source, before it runs
+            return self._source(0.0)
+        t_request = self._k * self._step
+        if self._k == 0:
+            logger.info("first gauge request: the source runs %g s per request from here", self._step)
+        self._k += 1
+        return self._source(t_request)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the emulated node until SIGTERM, SIGINT or ``--duration``; return the exit status."""
     parser = build_parser()
@@ -319,7 +366,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: cannot use the source: {exc}", file=sys.stderr)
         return 1
 
-    if args.replay_start == "first-read":
+    if args.time_per_request is not None:
+        source = _PerRequest(source, args.time_per_request)
+    elif args.replay_start == "first-read":
         source = _FromFirstRead(source)
     kwargs = {} if args.bitrate is None else {"bitrate": args.bitrate}
     try:
@@ -345,7 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (TypeError, ValueError, FtkitError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        if isinstance(source, _FromFirstRead):
+        if isinstance(source, (_FromFirstRead, _PerRequest)):
             source.arm()  # the node's check of its source saw t = 0; from now on its first read is t = 0
         with node:
             print(

@@ -54,6 +54,7 @@ import pytest
 
 from devices.haptic import create_key_file
 from ftkit.io import load_demonstrations, save_calibration
+from hil._links import multicast_works
 from sim.container._armlink import arm_link_key
 from sim.container._calibration import calibrate_world
 from sim.container._node import WorldNode
@@ -204,26 +205,6 @@ def _parse(stdout: str) -> dict:
             "stopped_at": float(loop.group(8)), "origin": float(loop.group(9))}
 
 
-def _multicast_works() -> str | None:
-    """Why python-can's udp_multicast cannot carry the test here, or None."""
-    try:
-        import msgpack  # noqa: F401
-    except ImportError:
-        return "python-can's udp_multicast interface needs msgpack (pip install -e '.[test]')"
-    try:
-        with can.Bus(interface="udp_multicast", channel=MULTICAST_GROUP) as a, \
-                can.Bus(interface="udp_multicast", channel=MULTICAST_GROUP) as b:
-            a.send(can.Message(arbitration_id=0x7F1, data=b"probe", is_extended_id=False))
-            deadline = time.monotonic() + 2.0
-            while time.monotonic() < deadline:
-                msg = b.recv(0.2)
-                if msg is not None and msg.arbitration_id == 0x7F1:
-                    return None
-    except (can.CanError, OSError) as exc:
-        return f"udp_multicast on loopback fails here: {exc}"
-    return "udp_multicast on loopback carries no frame here"
-
-
 #: Why the vcan pair cannot run here, found at collection (before the module's calibration is made), or None.
 _NO_VCAN = "needs vcan0 (/sys/class/net/vcan0 is missing; see tools/vcan_tests.sh)" if not VCAN.exists() else None
 
@@ -239,7 +220,7 @@ _VCAN_MARKS = [pytest.mark.vcan, pytest.mark.skipif(_NO_VCAN is not None, reason
 def node(request, files):
     kind, _, lockstep = request.param.partition("-")
     if kind == "multicast":
-        reason = _multicast_works()
+        reason = multicast_works(MULTICAST_GROUP)
         if reason:
             pytest.skip(reason)
     n = (ThreadNode(files[0], lockstep=bool(lockstep)) if kind == "virtual"
