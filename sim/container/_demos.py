@@ -29,6 +29,7 @@ from sim.container._teleop import (
     STATUS_EMPTIED,
     STATUS_IN_BOX,
     STATUS_TIMEOUT,
+    LOCKSTEP_EPOCH_S,
     ContainerTeleop,
     duration,
 )
@@ -65,6 +66,8 @@ _RUNTIME: dict = {}
 def _runtime(calibration: CalibrationFile, config: BoxConfig) -> ContainerTeleop:
     """One runtime per process (buses, sockets, threads), rebuilt only when the calibration or the box change."""
     key = (calibration.to_dict()["content_sha256"], config, os.getpid())
+    if key in _RUNTIME and _RUNTIME[key].clock.now() > 2 * LOCKSTEP_EPOCH_S - 86400.0:
+        _RUNTIME.pop(key).close()  # a day of simulated time from the end of its exact range: a new one
     if key not in _RUNTIME:
         for (_, _, pid), old in _RUNTIME.items():
             if pid == os.getpid():

@@ -86,6 +86,14 @@ ENGAGE_TIMEOUT_S = 2.0
 IO_TIMEOUT_S = 10.0
 #: Redesigned filter length when the sensor runs faster than the calibration's filter (see ContainerTeleop).
 FAST_NUMTAPS = 251
+#: Where the lockstep clock starts (s): 2**20, so that every trial's origin (a whole second) lies in one
+#: binade, [2**20, 2**21), where float64 times are a fixed grid of 2**-32 s (0.23 ns). There a clock time less
+#: the trial's origin, or the difference of two clock times, is the same float whatever the origin, so a trial
+#: gives the same demonstration bit for bit on a fresh runtime or on one that has already run others (from 0,
+#: successive trials' origins crossed binades and the rounding of their times, and with it the physics steps
+#: taken per sample, changed with the runtime's history); world times rounded to the nanosecond stay exact. The
+#: range holds about 12 days of simulated time (100 of the paper's datasets); a runtime past it refuses trials.
+LOCKSTEP_EPOCH_S = 2.0 ** 20
 
 _channel_ids = itertools.count()
 
@@ -536,6 +544,23 @@ class TrialReport:
     extra: dict = field(default_factory=dict)
 
 
+def _check_lockstep_range(origin: float, time_limit: float) -> None:
+    """Refuse a lockstep trial whose times would leave :data:`LOCKSTEP_EPOCH_S`'s binade (results would change).
+
+    Examples
+    --------
+    >>> _check_lockstep_range(LOCKSTEP_EPOCH_S + 1.0, 40.0)
+    >>> _check_lockstep_range(2 * LOCKSTEP_EPOCH_S - 10.0, 40.0)
+    Traceback (most recent call last):
+    ...
+    RuntimeError: this lockstep runtime's clock has run through its exact range (...); make a new ContainerTeleop
+    """
+    end = origin + WARMUP_S + ENGAGE_TIMEOUT_S + time_limit + 1.0
+    if not (LOCKSTEP_EPOCH_S <= origin and end < 2 * LOCKSTEP_EPOCH_S):
+        raise RuntimeError(f"this lockstep runtime's clock has run through its exact range (a trial to {end:.0f} s "
+                           f"of [{LOCKSTEP_EPOCH_S:.0f}, {2 * LOCKSTEP_EPOCH_S:.0f}) s); make a new ContainerTeleop")
+
+
 def _close_all(closers: list[Callable[[], Any]]) -> None:
     """Call and forget the closers, last first, as many as possible."""
     while closers:
@@ -701,7 +726,7 @@ class ContainerTeleop:
         self.can = f"{interface}:{channel}"
         self.calibration = calibration
         self.config = BoxConfig() if config is None else config
-        self.clock = SimulatedClock() if simulated else WALL_CLOCK
+        self.clock = SimulatedClock(start=LOCKSTEP_EPOCH_S) if simulated else WALL_CLOCK
         self.world = ContainerWorld(self.config, ball="free", sensor=WristSensor(seed=seed))
         self.robot = self.world.robot
         self.link = WorldLink(self.world, self.clock)
@@ -865,6 +890,7 @@ class ContainerTeleop:
         clock, link = self.clock, self.link
         origin = math.ceil(clock.now()) + 1.0 if self.clock_name == "simulated" else clock.now()
         if self.clock_name == "simulated":
+            _check_lockstep_range(origin, time_limit)
             clock.set(origin)
         link.reset(HOME_Q, ball_uv=ball_uv, origin=origin)
         self.arm.enable()
