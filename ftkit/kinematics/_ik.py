@@ -248,6 +248,10 @@ class IKSolver:
         else:
             self._lo, self._hi = np.full(n, -np.inf), np.full(n, np.inf)
         self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist()))
+        # (q's bytes, weighted Jacobian, Gram matrix, smallest singular value, the frame's pose or None) at the
+        # last answer: they depend on q only, and a tracking loop seeds the next solve with it (and checks the
+        # answer's pose against its limits)
+        self._at: tuple[bytes, np.ndarray, np.ndarray, float, np.ndarray | None] | None = None
 
     def __repr__(self) -> str:
         return f"IKSolver({self.robot!r}, frame={self.frame!r})"
@@ -404,6 +408,9 @@ class IKSolver:
         converged = pe <= tol_p and oe <= tol_o
         fresh = True  # `data` holds the kinematics of q (not of a rejected trial point)
         Jw = G = sigma = None  # at q; sigma only where the damping needs it
+        at = self._at
+        if at is not None and at[0] == q.tobytes():  # the last answer (a tracking loop's next seed): known at q
+            Jw, G, sigma = at[1], at[2], at[3]
         mu, it = 1.0, 0
         while not converged and it < cap:
             if Jw is None:
@@ -446,12 +453,17 @@ class IKSolver:
                 mu *= 10.0
                 if mu > _MU_MAX:
                     break
+        # `data` holds the frame's placement at q when the last point evaluated was q
+        T_at = data.oMf[fid].homogeneous if fresh else None
         if sigma is None:  # the singularity flag needs sigma at the answer
             if G is None:
                 if not fresh:
                     pin.computeJointJacobians(model, data, q)
-                G = self._gram(self._jacobian(data))
+                Jw = self._jacobian(data)
+                G = self._gram(Jw)
             sigma = _sigma_min(G)
+        if Jw is not None:
+            self._at = (q.tobytes(), Jw, G, sigma, T_at)  # one tuple: a reader sees all of it or none
         at_limit: tuple[str, ...] = ()
         if limits:
             bound = (q <= lo) | (q >= hi)
@@ -468,6 +480,18 @@ class IKSolver:
             min_singular_value=sigma,
             frame=self.frame,
         )
+
+    def _pose_at(self, q: np.ndarray) -> np.ndarray | None:
+        """The frame's pose (4x4, a new array) at `q` if `q` is the last answer, bit for bit; else None.
+
+        The same array as ``robot.frame_pose(q, frame)`` (Pinocchio's
+        placement after the answer's Jacobians, without a second forward
+        kinematics).
+        """
+        at = self._at
+        if at is None or at[4] is None or at[0] != q.tobytes():
+            return None
+        return at[4].copy()
 
     def _failure(self, r: IKResult, cap: int) -> str:
         reasons = []

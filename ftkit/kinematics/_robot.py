@@ -152,6 +152,7 @@ class Robot:
         self._g_base = np.array([0.0, 0.0, -self.gravity])
         self._local = threading.local()
         self._ik_solvers: dict[tuple[Any, ...], Any] = {}
+        self._frame_ids: dict[str, int] = {}  # frame name -> index, filled as frames are asked for
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -319,6 +320,7 @@ class Robot:
         self.__dict__.update(state)
         self._local = threading.local()
         self._ik_solvers = {}
+        self._frame_ids = {}
 
     # --------------------------------------------------------------- kinematics
     def sensor_pose(self, q: Any) -> np.ndarray:
@@ -821,8 +823,12 @@ class Robot:
     # ------------------------------------------------------------------ private
     def _frame_index(self, name: Any, param: str) -> int:
         """The index of frame `name`, or a ValueError naming `param` and listing the frames."""
+        fid = self._frame_ids.get(name) if type(name) is str else None
+        if fid is not None:
+            return fid
         if isinstance(name, str) and self.model.existFrame(name):
-            return int(self.model.getFrameId(name))
+            fid = self._frame_ids[str(name)] = int(self.model.getFrameId(name))
+            return fid
         raise ValueError(
             f"{param} must be one of the model's frames ({', '.join(self.frame_names)}), got {name!r}"
         )

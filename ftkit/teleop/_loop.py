@@ -1044,7 +1044,9 @@ class TeleopLoop:
         k = 1.0
         for _ in range(10):
             q_try = np.array([a + k * d for a, d in zip(q_prev, step)])
-            T = self._fk(q_try)
+            T = self._ik._pose_at(q_try)  # the inverse kinematics' answer, unchanged: its pose is known
+            if T is None:
+                T = self._fk(q_try)
             rows = T.tolist()
             x, y, z = rows[0][3], rows[1][3], rows[2][3]
             dist = math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)

@@ -151,7 +151,7 @@ class WorldLink:
     def ball(self) -> tuple[bool, np.ndarray]:
         """Whether the ball is in the box, and its centre in the sensor frame (the simulator's truth)."""
         with self.lock:
-            return self.world.ball_inside(), self.world.ball_in_sensor()
+            return self.world.ball_state()
 
 
 class SimArm:

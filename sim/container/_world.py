@@ -785,11 +785,15 @@ class ContainerWorld:
 
     def ball_inside(self) -> bool:
         """Whether the ball is still in the box (not through the floor's plane)."""
-        if self.ball != "free":
-            return False
+        return self.ball_state()[0]
+
+    def ball_state(self) -> tuple[bool, np.ndarray]:
+        """:meth:`ball_inside` and :meth:`ball_in_sensor` from one reading of the ball's place."""
         b = self.ball_in_sensor()
+        if self.ball != "free":
+            return False, b
         c = self.config
-        return bool(b[2] < c.depth + c.wall + c.ball_radius)
+        return bool(b[2] < c.depth + c.wall + c.ball_radius), b
 
     def payload_truth(self, *, deflected: bool = False) -> dict[str, Any]:
         """Mass and centre of mass of box + mount (+ a fixed ball), sensor frame.
