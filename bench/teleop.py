@@ -381,6 +381,108 @@ def devices_row(rt: ContainerTeleop, seconds: float) -> dict:
                                                                                    "bad_signature", "foreign"))}
 
 
+# ------------------------------------------------------------------ wall clock: the world node in its own process
+
+#: The bench's multicast group (not the HIL tests'), and the node's base id on it.
+MULTICAST = "udp_multicast:239.74.163.25"
+NODE_READY_S = 120.0
+
+
+class NodeProcess:
+    """``python -m sim.container node --probe`` in a process of its own, on the wall clock.
+
+    It ends by itself after `lifetime` seconds (``--duration``) if nobody stops it; :meth:`stop` sends
+    SIGTERM and returns the probe (when each sample was produced, perf_counter seconds; the node's CPU).
+    """
+
+    def __init__(self, folder: str, key: str, can: str, base_id: int, lifetime: float) -> None:
+        import re
+        import select
+
+        self.probe_path = os.path.join(folder, f"node-{base_id:#x}.npz")
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sim.container", "node", "--can", can, "--key", key, "--base-id", hex(base_id),
+             "--duration", f"{lifetime:g}", "--probe", self.probe_path],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=root)
+        ready, _, _ = select.select([self.proc.stdout], [], [], NODE_READY_S)
+        line = self.proc.stdout.readline() if ready else ""
+        match = re.search(r"arm=(\S+):(\d+)", line)
+        if not line.startswith("READY") or match is None:
+            self.proc.kill()
+            err = self.proc.communicate()[1]
+            raise RuntimeError(f"the node printed no READY line within {NODE_READY_S:g} s: {line!r} {err[-2000:]}")
+        self.arm = (match.group(1), int(match.group(2)))
+
+    def stop(self) -> dict:
+        import signal
+
+        from ftkit.io import read_npz
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = self.proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            _, err = self.proc.communicate()
+        if self.proc.returncode != 0 or not os.path.exists(self.probe_path):
+            raise RuntimeError(f"the node ended with {self.proc.returncode} and no probe: {err[-2000:]}")
+        return read_npz(self.probe_path, f"node probe {self.probe_path!r}")
+
+
+def match_node_samples(probed: np.ndarray, node_times: np.ndarray) -> tuple[np.ndarray, int]:
+    """Each probed wrench's node sample: the first instant the node produced one after the host's read began.
+
+    `probed` rows are ``(read start, send start, send end, rendered)``; the sample must come before the
+    send (else the read took none of the node's: the row is dropped and counted).  Returns the rows'
+    node instants (NaN when unmatched) and the number unmatched.
+
+    Examples
+    --------
+    >>> probed = np.array([[1.0, 1.3, 1.4, 1.5], [2.0, 2.3, 2.4, 2.5], [3.0, 3.1, 3.2, 3.3]])
+    >>> t, n = match_node_samples(probed, np.array([1.1, 2.2, 3.5]))
+    >>> t.tolist()[:2], bool(np.isnan(t[2])), n
+    ([1.1, 2.2], True, 1)
+    """
+    node_times = np.sort(np.asarray(node_times, dtype=np.float64))
+    idx = np.searchsorted(node_times, probed[:, 0], side="left")
+    ok = idx < len(node_times)
+    t = np.full(len(probed), np.nan)
+    t[ok] = node_times[idx[ok]]
+    t[~(t <= probed[:, 1])] = np.nan
+    return t, int(np.isnan(t).sum())
+
+
+def remote_row(calibration: CalibrationFile, conditioner: Any, seconds: float, can: str, rate: float,
+               folder: str, key: str) -> dict:
+    """The world node in its own process (``python -m sim.container node``), the host in this one (run_remote)."""
+    import random
+
+    from sim.container._remote import run_remote
+
+    base_id = random.Random().randrange(0x10, 0x70)  # another run on the same group answers to another id
+    node = NodeProcess(folder, key, can, base_id, lifetime=seconds + 120.0)
+    try:
+        report = run_remote(calibration, node=node.arm, key=key, can=can, base_id=base_id, controller=_Gentle(),
+                            position=5, time_limit=seconds, sensor_rate_hz=rate, haptic_rate_hz=1000.0,
+                            conditioner=conditioner, probe=True, timing_window=200_000)
+    finally:
+        probe = node.stop()
+    probed = report.extra["probe"]
+    probed = probed[probed[:, 0] >= probed[0, 0] + 1.0] if len(probed) else probed  # after the first second
+    t_node, unmatched = match_node_samples(probed, probe["source_perf_s"])
+    ok = ~np.isnan(t_node)
+    n = report.timing["force.total"].count
+    x = report.extra
+    return {"latency": probed[ok, 3] - t_node[ok], "send_to_render": probed[:, 3] - probed[:, 1],
+            "request": t_node[ok] - probed[ok, 0], "timing": report.timing, "lost": report.lost_samples,
+            "late": x["late"], "cpu_per_cycle": report.cpu_s / max(n, 1),
+            "node_cpu_per_cycle": float(probe["cpu_s"]) / max(n, 1), "prefetched": x["arm_prefetched"], "real_s": report.real_s, "cycles": n, "unmatched": unmatched,
+            "state": x["state"], "stream_lost": report.stream["lost"], "device_lost": report.device["lost"]}
+
+
 def _pct(x: np.ndarray) -> str:
     if len(x) == 0:
         return f"{'-':>7s} {'-':>7s} {'-':>7s}"

@@ -339,3 +339,80 @@ def test_a_node_on_the_hosts_clock_runs_a_demonstration_in_lockstep_as_one_proce
                    haptic_rate_hz=150.0)
     with pytest.raises(ValueError, match="clock must be one of"):
         run_remote(calibration, node=("127.0.0.1", 9), key=key_file, can="virtual:x", clock="lockstep")
+
+
+def test_two_watchers_whose_state_requests_cross_are_both_served_and_commands_keep_one_order(server, key):
+    codec = _Codec(key)
+    host, watcher = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    arm = RemoteArm(server.address, key, timeout=2.0)
+    try:
+        for sock in (host, watcher):
+            sock.bind(("127.0.0.1", 0))
+            sock.settimeout(2.0)
+        arm.reset((0.0, 0.0))
+        early, late = time.monotonic_ns(), time.monotonic_ns() + 1000
+        # the later-signed request arrives first, from another watcher: before, the earlier one was stale
+        watcher.sendto(codec.pack(STATE, late), server.address)
+        host.sendto(codec.pack(STATE, early), server.address)
+        replies = [codec.unpack(sock.recvfrom(512)[0]) for sock in (watcher, host)]
+        assert [r[1] for r in replies] == [late, early] and server.counts["stale"] == 0
+        # a replayed state request from the same address is stale still
+        host.sendto(codec.pack(STATE, early), server.address)
+        arm.state()
+        assert server.counts["stale"] == 1
+        # commands are ordered across every sender: one signed before the last command taken is dropped
+        seq = time.monotonic_ns()
+        host.sendto(codec.pack(TARGET, seq + 10**6, np.asarray(HOME_Q + 0.01, "<f8").tobytes()), server.address)
+        watcher.sendto(codec.pack(TARGET, seq, np.asarray(HOME_Q + 0.2, "<f8").tobytes()), server.address)
+        arm.state()
+        assert server.counts["stale"] == 2 and server.counts["target"] == 1
+        np.testing.assert_array_equal(server.arm.link.world.data.ctrl, HOME_Q + 0.01)
+    finally:
+        host.close()
+        watcher.close()
+        arm.close()
+
+
+def test_a_prefetching_arm_takes_the_state_asked_for_ahead_and_asks_afresh_when_it_is_old(server, key):
+    arm = RemoteArm(server.address, key, timeout=2.0, prefetch=0.5)
+    plain = RemoteArm(server.address, key, timeout=2.0)  # its requests, answered in turn, mark what was served
+    try:
+        plain.reset((0.0, 0.0))
+        first = arm.state()  # nothing asked for yet: asked and waited for; the next one asked for at once
+        plain.state()
+        assert arm.prefetched == 0 and server.counts["state"] == 3
+        second = arm.state()  # the one asked ahead (its reply waited in the socket), the next asked again
+        q_now = plain.state().q
+        assert arm.prefetched == 1 and server.counts["state"] == 5
+        assert second.t >= first.t and second.q.tolist() == q_now.tolist()
+        # other requests meanwhile keep the reply of the one asked ahead for the next read
+        arm.hold()
+        arm.enable()
+        arm.state()
+        assert arm.prefetched == 2 and arm.timeouts == 0
+        time.sleep(0.6)  # older than `prefetch`: asked afresh, the old reply thrown away
+        plain.state()
+        before = server.counts["state"]
+        arm.state()
+        plain.state()
+        assert arm.prefetched == 2 and server.counts["state"] == before + 3  # the fresh one, the next, plain's
+        with pytest.raises(ValueError, match="prefetch"):
+            RemoteArm(server.address, key, prefetch=0.0)
+    finally:
+        arm.close()
+        plain.close()
+
+
+def test_a_prefetching_arm_whose_server_is_gone_times_out(world_arm, key):
+    server = ArmServer(world_arm, key).start()
+    arm = RemoteArm(server.address, key, timeout=0.2, prefetch=5.0)
+    try:
+        arm.state()
+        server.close()  # the request asked ahead is answered (it was served before the close) or never
+        with pytest.raises(ArmLinkTimeout):
+            arm.state()
+            arm.state()  # asked ahead by the read before: never answered
+        assert arm.timeouts == 1
+    finally:
+        arm.close()
+        server.close()

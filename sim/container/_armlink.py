@@ -10,10 +10,14 @@ Wire format: one UDP datagram per message, little-endian::
 
 ``tag`` is the first 16 bytes of HMAC-SHA256 over everything before it, keyed with a key derived from
 the signing key of a key file both ends load (:func:`devices.haptic.create_key_file`).  ``seq`` is the
-sender's :func:`time.monotonic_ns`, which only grows on one machine: the server takes a request only
-when its ``seq`` is after every one it took before and after the server's own start (a replayed or
-reordered datagram is dropped, and so is one recorded before a restart of the server), the client takes
-a reply only when it echoes its request's ``seq``.  Both ends bind loopback addresses only, and the
+sender's :func:`time.monotonic_ns`, which only grows on one machine: the server takes a command (every
+request but ``state``) only when its ``seq`` is after every command it took before and after the
+server's own start (a replayed or reordered datagram is dropped, and so is one recorded before a restart
+of the server), and a ``state`` request only when its ``seq`` is after the server's start and after the
+last ``state`` request it took from the same address: several clients may watch the arm (the operator's
+device in a process of its own sees the world so), their requests crossing on the way, and a ``state``
+request moves nothing (a replay of one from another address only has the state sent there).  The
+client takes a reply only when it echoes its request's ``seq``.  Both ends bind loopback addresses only, and the
 server drops a datagram from any other address.  A target is taken only when it is six finite joint
 positions within the arm's joint limits.
 
@@ -80,6 +84,7 @@ _UV = struct.Struct("<2d")
 _T = struct.Struct("<d")
 _PAYLOADS = {STATE: 0, TARGET: _Q.size, HOLD: 0, STOP: 0, ENABLE: 0, RESET: _UV.size, CLOCK: _T.size}
 _MAX_DATAGRAM = 512
+_WATCHERS = 16  # addresses whose last state request the server remembers
 
 
 class ArmLinkError(FtkitError):
@@ -221,7 +226,8 @@ class ArmServer:
         self.counts = {name: 0 for name in ("state", "target", "hold", "stop", "enable", "reset", "clock",
                                             "rejected", "stale", "refused", "errors")}
         # both ends read this machine's one monotonic clock: nothing signed before now is a live request
-        self._last_seq = time.monotonic_ns()
+        self._start_seq = self._last_seq = time.monotonic_ns()
+        self._last_state_seq: dict[tuple, int] = {}  # per watching address (a few: the oldest forgotten)
         self._refusal: str | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name=f"ArmServer({self.address[1]})", daemon=True)
@@ -267,10 +273,20 @@ class ArmServer:
             self.counts["rejected"] += 1
             return None
         kind, seq, payload = msg
-        if seq <= self._last_seq:
+        if kind == STATE:
+            watcher = tuple(sender[:2])
+            if seq <= self._last_state_seq.get(watcher, self._start_seq):
+                self.counts["stale"] += 1
+                return None
+            self._last_state_seq.pop(watcher, None)
+            self._last_state_seq[watcher] = seq
+            if len(self._last_state_seq) > _WATCHERS:
+                del self._last_state_seq[next(iter(self._last_state_seq))]  # the one silent the longest
+        elif seq <= self._last_seq:
             self.counts["stale"] += 1
             return None
-        self._last_seq = seq
+        else:
+            self._last_seq = seq
         arm = self.arm
         if kind == STATE:
             self.counts["state"] += 1
@@ -348,6 +364,27 @@ class RemoteArm:
         :func:`arm_link_key` of the key file both ends load.
     timeout : float, default 0.05
         Seconds a request may wait for its reply.
+    prefetch : float, optional
+        Ask for the next state as each one is taken (see Notes), and take it when it is at most this
+        many seconds old (else ask afresh); None (the default) asks at each read and waits.
+
+    Attributes
+    ----------
+    latest : ArmState or None
+        The last state taken.
+    timeouts : int
+        Requests left unanswered.
+    prefetched : int
+        States taken from a request sent ahead (`prefetch`).
+
+    Notes
+    -----
+    **Prefetch.** A loop that reads the joints once per sensor period pays the link's round trip, two
+    wake-ups of a process on a loaded machine, on its force path between the sample and the rendering.
+    With `prefetch` the request for the next read goes as this one's state is taken, the reply waits in
+    the socket, and the next read takes it at once: the joints then come from up to `prefetch`
+    seconds before the read, stamped with their own time (the state's ``t``), which the conditioner
+    checks against the sample's.  An unanswered request times out as any other (the node is gone).
 
     Examples
     --------
@@ -363,9 +400,11 @@ class RemoteArm:
     >>> arm.close(); server.close()
     """
 
-    def __init__(self, address: tuple[str, int], key: bytes, *, timeout: float = 0.05) -> None:
+    def __init__(self, address: tuple[str, int], key: bytes, *, timeout: float = 0.05,
+                 prefetch: float | None = None) -> None:
         from ftkit.validation import check_positive
 
+        self.prefetch = None if prefetch is None else check_positive(prefetch, "prefetch")
         host, port = address
         _check_loopback(host, "address")
         _check_port(port, "address's port", allow_zero=False)
@@ -378,6 +417,9 @@ class RemoteArm:
         self._last_seq = 0
         self.latest: ArmState | None = None
         self.timeouts = 0
+        self.prefetched = 0
+        self._ahead: tuple[int, float] | None = None  # (seq, monotonic time sent) of the state request sent ahead
+        self._early: bytes | None = None  # its reply's payload, when it came during another request
 
     def _seq(self) -> int:
         seq = max(time.monotonic_ns(), self._last_seq + 1)
@@ -394,30 +436,52 @@ class RemoteArm:
 
     def _request(self, kind: int, payload: bytes = b"", *, expect: int) -> bytes:
         with self._lock:
-            seq = self._send(kind, payload)
-            deadline = time.monotonic() + self.timeout
-            while True:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    self.timeouts += 1
-                    raise ArmLinkTimeout(f"the arm at {self.address[0]}:{self.address[1]} did not answer within "
-                                         f"{self.timeout:g} s")
-                self._sock.settimeout(remaining)
-                try:
-                    data, sender = self._sock.recvfrom(_MAX_DATAGRAM)
-                except socket.timeout:
-                    continue
-                except (ConnectionRefusedError, ConnectionResetError):
-                    continue  # an ICMP error: the server is not (or no longer) there; the deadline decides
-                except OSError as exc:
-                    raise ArmLinkError(f"the arm link failed: {exc}") from exc
-                msg = self._codec.unpack(data) if sender[:2] == self.address else None
-                if msg is not None and msg[1] == seq and msg[0] == expect:
-                    return msg[2]  # anything else: a late reply to an earlier request, or not the server's
+            return self._await(self._send(kind, payload), expect)
+
+    def _await(self, seq: int, expect: int) -> bytes:
+        """The payload of the reply to request `seq` (of kind `expect`), within :attr:`timeout` from now."""
+        if self._early is not None and self._ahead is not None and seq == self._ahead[0]:
+            payload, self._early = self._early, None
+            return payload
+        deadline = time.monotonic() + self.timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.timeouts += 1
+                raise ArmLinkTimeout(f"the arm at {self.address[0]}:{self.address[1]} did not answer within "
+                                     f"{self.timeout:g} s")
+            self._sock.settimeout(remaining)
+            try:
+                data, sender = self._sock.recvfrom(_MAX_DATAGRAM)
+            except socket.timeout:
+                continue
+            except (ConnectionRefusedError, ConnectionResetError):
+                continue  # an ICMP error: the server is not (or no longer) there; the deadline decides
+            except OSError as exc:
+                raise ArmLinkError(f"the arm link failed: {exc}") from exc
+            msg = self._codec.unpack(data) if sender[:2] == self.address else None
+            if msg is not None and msg[1] == seq and msg[0] == expect:
+                return msg[2]  # anything else: a late reply to an earlier request, or not the server's
+            if msg is not None and self._ahead is not None and msg[1] == self._ahead[0] and msg[0] == STATE_REPLY:
+                self._early = msg[2]  # the state asked for ahead: the next read's
 
     def state(self) -> ArmState:
-        """The arm's state now (and :attr:`latest`)."""
-        payload = self._request(STATE, expect=STATE_REPLY)
+        """The arm's state now (and :attr:`latest`); with `prefetch`, the one asked for ahead if it is fresh."""
+        if self.prefetch is None:
+            payload = self._request(STATE, expect=STATE_REPLY)
+        else:
+            with self._lock:
+                ahead = self._ahead
+                if ahead is None or time.monotonic() - ahead[1] > self.prefetch:
+                    self._ahead, self._early = None, None  # none asked for, or too old: ask now
+                    payload = self._await(self._send(STATE), STATE_REPLY)
+                else:
+                    try:
+                        payload = self._await(ahead[0], STATE_REPLY)
+                    finally:
+                        self._ahead = None
+                    self.prefetched += 1
+                self._ahead = (self._send(STATE), time.monotonic())  # the next read's
         if len(payload) != _STATE.size:
             raise ArmLinkError(f"a state reply of {len(payload)} bytes, not {_STATE.size}")
         v = _STATE.unpack(payload)

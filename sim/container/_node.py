@@ -18,6 +18,11 @@ how fast either process runs (a software-emulated VM, a loaded machine), only it
 
 The node prints one line when it serves, ``READY can=INTERFACE:CHANNEL base_id=0x20 clock=wall arm=HOST:PORT``
 (flushed), and stops cleanly on SIGTERM or SIGINT (``STOPPED ...``, exit 0).
+
+``--probe FILE`` (a latency probe, ``bench/teleop.py``'s multi-process rows) keeps the instant of every
+sample the node produced, real seconds of :func:`time.perf_counter` (``CLOCK_MONOTONIC`` on Linux, the
+clock a host process on the same machine reads too), and at the stop writes them with the node's CPU
+time to FILE (``.npz``, atomically: :meth:`WorldNode.probe_arrays`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import signal
 import sys
 import threading
 import time
+from array import array
 from typing import Any
 
 from ftkit.clock import WALL_CLOCK, SimulatedClock
@@ -62,6 +68,8 @@ class WorldNode:
     clock : {"wall", "host"}, default "wall"
         The machine's monotonic clock, or lockstep: the host's time, set by its ``clock`` requests
         (see the module notes).
+    probe : bool, default False
+        Keep the instant of every sample the node produces (:attr:`source_times`).
 
     Attributes
     ----------
@@ -70,10 +78,13 @@ class WorldNode:
     arm : SimArm
     sensor : devices.ftcan.SensorEmulator
     server : ArmServer
+    source_times : array.array
+        With `probe`: when each sample was produced (the world asked for its wrench), seconds of
+        :func:`time.perf_counter`, in order; empty otherwise.
     """
 
     def __init__(self, bus: Any, key: bytes, *, config: Any = None, seed: int = 0, base_id: int = 0x20,
-                 host: str = "127.0.0.1", port: int = 0, clock: str = "wall") -> None:
+                 host: str = "127.0.0.1", port: int = 0, clock: str = "wall", probe: bool = False) -> None:
         from devices.ftcan import SensorEmulator
         from sim.container._sensor import WristSensor
         from sim.container._world import HOME_Q, BoxConfig, ContainerWorld
@@ -90,11 +101,43 @@ class WorldNode:
         self.link.follow_clock = clock == "wall"
         self.link.reset(HOME_Q, ball_uv=(0.0, 0.0), origin=self.clock.now())
         self.arm = SimArm(self.link)
-        self.sensor = SensorEmulator(bus, self.link.source, base_id=base_id,
+        if not isinstance(probe, bool):
+            raise TypeError(f"probe must be a bool, got {probe!r}")
+        self.source_times = array("d")
+        self._cpu0 = time.process_time()
+        self.sensor = SensorEmulator(bus, self._probed_source if probe else self.link.source, base_id=base_id,
                                      calibration=sensor_calibration(self.world.sensor), gauge_noise=0.0,
                                      clock=self.clock, time_origin=0.0, seed=0)
+        del self.source_times[:]  # the emulator's check of the source at its construction produced no sample
         self.server = ArmServer(self.arm, key, host=host, port=port,
                                 set_clock=None if clock == "wall" else self._set_clock)
+
+    def _probed_source(self, t: float) -> Any:
+        """The world's ``source(t)``, its instant kept (the link stamps it as it starts)."""
+        value = self.link.source(t)
+        self.source_times.append(self.link.last_source_time)
+        return value
+
+    def probe_arrays(self) -> dict:
+        """What a probe writes: ``source_perf_s`` (:attr:`source_times`) and ``cpu_s`` (this process's CPU time since
+        the node was made, :func:`time.process_time`), as arrays.
+
+        Examples
+        --------
+        >>> import can
+        >>> from devices.haptic import SigningKey
+        >>> from sim.container._armlink import arm_link_key
+        >>> bus = can.Bus(interface="virtual", channel="node-probe-doctest")
+        >>> node = WorldNode(bus, arm_link_key(SigningKey.generate()), probe=True)
+        >>> reading = node._probed_source(node.clock.now())  # as the sensor node asks for one
+        >>> sorted(node.probe_arrays()), node.probe_arrays()["source_perf_s"].shape
+        (['cpu_s', 'source_perf_s'], (1,))
+        >>> node.stop(); bus.shutdown()
+        """
+        import numpy as np
+
+        return {"source_perf_s": np.frombuffer(self.source_times, dtype=np.float64).copy(),
+                "cpu_s": np.array(time.process_time() - self._cpu0)}
 
     def _set_clock(self, t: float) -> None:
         """The host's time `t` becomes the world's clock's (never backwards)."""
@@ -146,6 +189,8 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--duration", type=_positive, help="stop after this many seconds")
     p.add_argument("--clock", choices=NODE_CLOCKS, default="wall",
                    help="wall: the machine's clock; host: lockstep, the host sets the time (remote --clock simulated)")
+    p.add_argument("--probe", metavar="FILE", help="at the stop, write when each sample was produced "
+                   "(perf_counter seconds) and the node's CPU time to FILE (.npz)")
     p.set_defaults(handler=_node)
     add_remote_command(sub)
 
@@ -169,6 +214,14 @@ def _node(args: Any) -> int:
         print(f"error: --can: {exc}", file=sys.stderr)
         return 2
     key = arm_link_key(args.key)
+    if args.probe is not None:
+        from ftkit.io import check_output_path
+
+        try:
+            check_output_path(args.probe)
+        except (ValueError, OSError) as exc:
+            print(f"error: --probe: {exc}", file=sys.stderr)
+            return 2
     try:
         bus = can.Bus(interface=interface, channel=channel)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
@@ -177,7 +230,8 @@ def _node(args: Any) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port, clock=args.clock) as node:
+        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port, clock=args.clock,
+                       probe=args.probe is not None) as node:
             host, port = node.server.address
             print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} clock={args.clock} arm={host}:{port}",
                   flush=True)
@@ -186,6 +240,10 @@ def _node(args: Any) -> int:
                 if deadline is not None and time.monotonic() >= deadline:
                     break
         s = node.sensor.stats
+        if args.probe is not None:
+            from ftkit.io import atomic_write_npz
+
+            atomic_write_npz(args.probe, node.probe_arrays())
         print(f"STOPPED requests={s.requests} frames_sent={s.frames_sent} arm={node.server.counts}", flush=True)
         return 0
     finally:

@@ -48,6 +48,26 @@ logger = logging.getLogger(__name__)
 IO_TIMEOUT_S = 10.0
 
 
+class _ProbedSensor:
+    """The loop's wrench source when probing: the driver, each read's start noted on the link (perf_counter).
+
+    The sample the node produces for that read comes after it (the request goes out in the read), the
+    first of the node's probed instants after it (see ``bench/teleop.py``).
+    """
+
+    def __init__(self, sensor: Any, link: RemoteLink) -> None:
+        self.sensor, self.link = sensor, link
+
+    @property
+    def stats(self) -> Any:
+        """The driver's counters: the loop watches them."""
+        return self.sensor.stats
+
+    def read(self) -> Any:
+        self.link.last_source_time = time.perf_counter()
+        return self.sensor.read()
+
+
 class RemoteLink:
     """What the host knows of the world, for the operator's hand and the trial: the node's last state reply.
 
@@ -89,6 +109,11 @@ def run_remote(
     record: Any = None,
     on_begin: Callable[[float], Any] | None = None,
     clock: str = "wall",
+    controller: Any = None,
+    conditioner: Any = None,
+    probe: bool = False,
+    timing_window: int = 8192,
+    arm_prefetch: bool | None = None,
 ) -> Any:
     """One teleoperated demonstration against a world node in another process, on the wall clock or in lockstep.
 
@@ -126,6 +151,26 @@ def run_remote(
         The machine's clock, or lockstep on the host's simulated clock against a node started with
         ``--clock host`` (see the module notes); `haptic_rate_hz` is then a whole multiple of
         `sensor_rate_hz`.
+    controller : Teacher, optional
+        The operator's teacher (``tilt(percept, dt)``, its ``kind`` the label) instead of the one
+        `teacher` names.
+    conditioner : ftkit.conditioning.WrenchConditioner, optional
+        The conditioning chain (reset here), at `sensor_rate_hz`, instead of the calibration's (whose
+        filter's rate must then be `sensor_rate_hz`); e.g. :class:`ContainerTeleop`'s at 1 kHz, its
+        filter redesigned.
+    probe : bool, default False
+        Time every wrench: ``latency`` rows ``(send start, send end, rendered)`` in real seconds after the
+        start of the sensor read it came from, and ``extra["probe"]`` the same four instants per wrench
+        (read start first), seconds of :func:`time.perf_counter`, which a node started with ``--probe``
+        on this machine reads too (its sample is the first of its instants after the read start).
+    timing_window : int, default 8192
+        Runs per stage kept for the loop's percentiles.
+    arm_prefetch : bool, optional
+        Whether the arm's state for the next sensor period is asked for as each one is taken
+        (:class:`~sim.container._armlink.RemoteArm`'s `prefetch`, the joints then up to half the
+        conditioner's ``state_tolerance_s`` old, stamped with their time): the link's round trip leaves
+        the force path.  By default on the wall clock; never in lockstep (each request is answered at the
+        host's time before the next goes).
 
     Returns
     -------
@@ -172,8 +217,15 @@ def run_remote(
     arm_timeout = (1.0 if lockstep else 0.1) if arm_timeout is None else arm_timeout
     host_clock = SimulatedClock() if lockstep else WALL_CLOCK
     robot = Robot.bundled("rx60")
-    conditioner = WrenchConditioner.from_calibration(calibration, robot=robot, saturation=WristSensor().full_scale,
-                                                     state_tolerance_s=state_tolerance_s)
+    if conditioner is None:
+        conditioner = WrenchConditioner.from_calibration(calibration, robot=robot,
+                                                         saturation=WristSensor().full_scale,
+                                                         state_tolerance_s=state_tolerance_s)
+    elif not isinstance(conditioner, WrenchConditioner):
+        raise TypeError(f"conditioner must be a WrenchConditioner or None, got {type(conditioner).__name__}")
+    if not isinstance(probe, bool):
+        raise TypeError(f"probe must be a bool, got {probe!r}")
+    conditioner.reset()
     if abs(conditioner.fs - sensor_rate_hz) > 1e-9 * sensor_rate_hz:
         raise ValueError(f"sensor_rate_hz={sensor_rate_hz:g} is not the calibration filter's {conditioner.fs:g} Hz")
     T_haptic_base = np.eye(4)
@@ -182,8 +234,11 @@ def run_remote(
     limits = SafetyLimits(workspace=(p0 - 0.15, p0 + 0.15))
     signing = key if isinstance(key, SigningKey) else load_key_file(key)
     s_teacher, s_hand = np.random.SeedSequence([seed, position]).spawn(2)
-    controller = make_teacher(teacher, BoxConfig(), np.random.default_rng(s_teacher))
-    labels = {"kind": teacher, "initial_position": int(position), "seed": int(seed),
+    if controller is None:
+        controller = make_teacher(teacher, BoxConfig(), np.random.default_rng(s_teacher))
+    elif not callable(getattr(controller, "tilt", None)):
+        raise TypeError(f"controller must be a teacher (tilt), got {type(controller).__name__}")
+    labels = {"kind": str(getattr(controller, "kind", teacher)), "initial_position": int(position), "seed": int(seed),
               "initial_uv": [float(v) for v in INITIAL_POSITIONS[position]]}
     closers: list[Callable[[], Any]] = []
     w0, c0 = time.perf_counter(), time.process_time()
@@ -191,7 +246,12 @@ def run_remote(
         interface, channel = parse_can_address(can)
         bus = python_can.Bus(interface=interface, channel=channel)
         closers.append(bus.shutdown)
-        arm = RemoteArm(node, arm_link_key(signing), timeout=arm_timeout)
+        if arm_prefetch is None:
+            arm_prefetch = not lockstep
+        if arm_prefetch and lockstep:
+            raise ValueError("arm_prefetch=True needs the wall clock: in lockstep every request is answered in turn")
+        prefetch = conditioner.state_tolerance_s / 2 if arm_prefetch else None
+        arm = RemoteArm(node, arm_link_key(signing), timeout=arm_timeout, prefetch=prefetch)
         closers.append(arm.close)
         if lockstep:  # start on the node's time, and find now a node that keeps its own (it refuses the clock)
             host_clock.set(arm.state().t)
@@ -218,6 +278,8 @@ def run_remote(
                                 max_force=20.0, max_torque=2.0, watchdog_s=0.05, history=1, stepped=lockstep,
                                 threaded=not lockstep).start()
         closers.append(device.stop)
+        if probe:
+            hand.device = device  # the hand notes the first period that renders each wrench
         if lockstep:  # pin the device: one pose crosses before the loop starts
             seq = device.tick()
             stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
@@ -231,9 +293,11 @@ def run_remote(
         mapping = HapticMapping(T_haptic_base, force_scale=1.0, max_force=20.0, torque_scale=1.0, max_torque=2.0,
                                 watchdog_s=0.05)
         haptic = _Stream(stream, link)
-        loop = TeleopLoop(sensor, haptic, arm, robot=robot, conditioner=conditioner, mapping=mapping, limits=limits,
-                          recorder=trial, clock=host_clock, sensor_rate_hz=sensor_rate_hz,
-                          haptic_rate_hz=haptic_rate_hz, estimator=False)
+        haptic.probe = probe
+        loop = TeleopLoop(_ProbedSensor(sensor, link) if probe else sensor, haptic, arm, robot=robot,
+                          conditioner=conditioner, mapping=mapping, limits=limits, recorder=trial, clock=host_clock,
+                          sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz, estimator=False,
+                          timing_window=timing_window)
         trial.loop = loop
         before = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
         begun = [False]
@@ -270,18 +334,21 @@ def run_remote(
         zero = felt[(felt[:, 0] > last) & ~np.any(felt[:, 1:], axis=1), 0]
         stops = [t for t, kind, _ in trial.events if kind == "stop"]
         after = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
+        probed = np.array([(*haptic.sent[seq], hand.rendered[seq]) for seq in haptic.sent if seq in hand.rendered],
+                          dtype=np.float64).reshape(-1, 4)
         sensor_d, stream_d, device_d = ({k: int(a[k]) - int(b.get(k, 0)) for k in a} for a, b in zip(after, before))
         return TrialReport(
             demonstration=demo, clock=clock, sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz,
             felt=felt, events=list(trial.events),
             counts=dict(loop.counts), timing={k: loop.timing[k] for k in loop.timing}, sensor=sensor_d,
-            stream=stream_d, device=device_d, latency=np.zeros((0, 3)), lost_samples=int(sensor_d["timeouts"]),
+            stream=stream_d, device=device_d, latency=probed[:, 1:] - probed[:, :1], lost_samples=int(sensor_d["timeouts"]),
             real_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0,
             extra={"late": int(loop.counts.get("deadline.force_missed", 0)), "arm_timeouts": arm.timeouts,
                    "state": loop.state.name, "faults": loop.faults.name or "NONE", "origin": origin,
                    "recorded": len(trial.rows["t"]), "last_sample_at": last,
                    "zero_force_at": float(zero[0]) if zero.size else math.nan,
-                   "stopped_at": stops[0] if stops else math.nan})
+                   "stopped_at": stops[0] if stops else math.nan, "probe": probed,
+                   "arm_prefetched": arm.prefetched})
     finally:
         for close in reversed(closers):
             try:
