@@ -82,3 +82,43 @@ def test_the_balls_state_is_inside_and_place_from_one_reading():
         np.testing.assert_array_equal(b, world.ball_in_sensor())
     inside, b = ContainerWorld(ball="fixed").ball_state()
     assert inside is False and np.isnan(b).all()
+
+
+def test_the_mappings_command_takes_an_array_pose_as_the_general_check_does():
+    import pinocchio as pin
+
+    from ftkit.frames import HapticMapping
+
+    rng = np.random.default_rng(3)
+    a = HapticMapping(np.eye(4), force_scale=1.0, max_force=20.0, position_scale=0.5)
+    b = HapticMapping(np.eye(4), force_scale=1.0, max_force=20.0, position_scale=0.5)
+    a.reset(np.eye(4), np.eye(4))
+    b.reset(np.eye(4), np.eye(4))
+    for _ in range(20):
+        T = pin.SE3.Random().homogeneous
+        T[:3, 3] = rng.uniform(-0.1, 0.1, 3)
+        np.testing.assert_array_equal(a.command(T, clutch=False), b.command(T.tolist(), clutch=False))
+        np.testing.assert_array_equal(a.command(pin.SE3(T), clutch=False), b.command(T, clutch=False))
+    bad = np.eye(4)
+    bad[0, 0] = 1.5  # not rigid: the general check names it
+    with pytest.raises(ValueError, match="T_haptic_handle is not a rigid transform"):
+        a.command(bad, clutch=False)
+    with pytest.raises(ValueError, match="T_haptic_handle must be one pose"):
+        a.command(np.stack([np.eye(4)] * 2), clutch=False)
+
+
+def test_a_recorded_array_is_checked_and_copied_as_any_value(tmp_path):
+    from ftkit.io import DemoRecorder, DemoSet
+    from ftkit.io._demo import Channel
+
+    channels = {"raw": Channel((6,), "float64", "N", "raw"), "flags": Channel((), "uint8", "bits", "flags")}
+    with DemoRecorder(tmp_path / "r.npz", channels=channels) as rec:
+        w = np.arange(6.0)
+        rec.record(0.0, raw=w, flags=1)
+        w[:] = -1.0  # the recorder keeps the value it was given, not the caller's array
+        rec.record(0.01, raw=[1.0, 2, 3, 4, 5, 6], flags=np.uint8(2))
+        with pytest.raises(ValueError, match="raw must have shape"):
+            rec.record(0.02, raw=np.zeros(5))
+    d = DemoSet.load(tmp_path / "r.npz")[0]
+    np.testing.assert_array_equal(d.raw, [np.arange(6.0), [1, 2, 3, 4, 5, 6]])
+    assert d.flags.tolist() == [1, 2]

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ftkit.validation import check_finite_scalar, check_positive
-from ftkit.frames._transforms import check_transform
+from ftkit.frames._transforms import _single_pose_rows, check_transform
 
 __all__ = ["HapticMapping", "HapticRendering"]
 
@@ -550,6 +550,8 @@ class HapticMapping:
 
     @staticmethod
     def _one_pose(T: Any, name: str) -> np.ndarray:
+        if type(T) is np.ndarray and _single_pose_rows(T) is not None:
+            return T  # one float64 rigid pose, as check_transform returns it, without its general checks
         arr = check_transform(T, name)
         if arr.ndim != 2:
             raise ValueError(f"{name} must be one pose of shape (4, 4), got {arr.shape}")

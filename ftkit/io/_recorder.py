@@ -358,7 +358,7 @@ class DemoRecorder:
             checked = {}
             for name, value in values.items():
                 spec = specs[name]
-                arr = np.asarray(value)
+                arr = value if type(value) is np.ndarray else np.asarray(value)
                 if arr.shape != spec.shape:
                     raise ValueError(f"{name} must have shape {spec.shape}, got {arr.shape}")
                 checked[name] = arr

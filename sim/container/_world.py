@@ -574,6 +574,10 @@ class ContainerWorld:
         m = self.model
         self._arm_qadr = np.array([m.jnt_qposadr[m.joint(f"joint_{i}").id] for i in range(1, 7)])
         self._arm_dofadr = np.array([m.jnt_dofadr[m.joint(f"joint_{i}").id] for i in range(1, 7)])
+        # the same entries as basic slices when they follow each other (a copy of a slice is cheaper than a
+        # gather, read at every sample)
+        self._q_index = _as_slice(self._arm_qadr)
+        self._dq_index = _as_slice(self._arm_dofadr)
         self._site = m.site("ft_site").id
         self._sensor_body = m.body("ft_sensor").id
         self._box_body = m.body("box").id
@@ -605,12 +609,12 @@ class ContainerWorld:
     @property
     def q(self) -> np.ndarray:
         """The six arm joint positions (rad), a copy."""
-        return self.data.qpos[self._arm_qadr].copy()
+        return self.data.qpos[self._q_index].copy()
 
     @property
     def dq(self) -> np.ndarray:
         """The six arm joint velocities (rad/s), a copy."""
-        return self.data.qvel[self._arm_dofadr].copy()
+        return self.data.qvel[self._dq_index].copy()
 
     def reset(self, q: Any = None, *, ball_uv: tuple[float, float] = (0.0, 0.0), settle_s: float = 0.0) -> None:
         """Put the arm at `q` (held by the servos) and the ball at rest on the floor.
@@ -823,3 +827,19 @@ class ContainerWorld:
         p = d.site_xpos[self._site]
         com = R.T @ (d.subtree_com[self._box_body] - p)
         return {"mass": mass, "com": com}
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """`index` (integers) as ``slice(first, last + 1)`` when they are consecutive, else itself.
+
+    Examples
+    --------
+    >>> _as_slice(np.array([7, 8, 9]))
+    slice(7, 10, None)
+    >>> _as_slice(np.array([7, 9])).tolist()
+    [7, 9]
+    """
+    first = int(index[0])
+    if index.tolist() == list(range(first, first + len(index))):
+        return slice(first, first + len(index))
+    return index
