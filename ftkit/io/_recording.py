@@ -420,7 +420,8 @@ def _parse_fast(data: bytes, start: int, n_columns: int, index: list[int]) -> np
         return None
     if values.shape[0] == 0 or values.shape[1] != n_columns:
         return None
-    values = values[:, index]
+    if index != list(range(n_columns)):  # a copy of the selected columns only when some are left out
+        values = values[:, index]
     if not np.all(np.isfinite(values)):
         return None
     return values
