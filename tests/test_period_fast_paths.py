@@ -122,3 +122,21 @@ def test_a_recorded_array_is_checked_and_copied_as_any_value(tmp_path):
     d = DemoSet.load(tmp_path / "r.npz")[0]
     np.testing.assert_array_equal(d.raw, [np.arange(6.0), [1, 2, 3, 4, 5, 6]])
     assert d.flags.tolist() == [1, 2]
+
+
+def test_the_servo_targets_are_clipped_to_the_robots_limits():
+    world = ContainerWorld()
+    lo, hi = world.robot.lower_limits, world.robot.upper_limits
+    q = np.array([10.0, -10.0, 0.1, np.nan, hi[4], lo[5] - 1e-9])
+    world.set_target(q)
+    np.testing.assert_array_equal(world.data.ctrl[:6], np.clip(q, lo, hi))
+
+
+def test_the_joints_at_a_limit_are_named_as_the_array_test_names_them(robot):
+    solver = IKSolver(robot)
+    lo, hi = robot.lower_limits, robot.upper_limits
+    q_edge = np.array([lo[0], 0.3, 1.2, 0.0, hi[4], 0.0])
+    r = solver.track(robot.sensor_pose(q_edge), q_edge)  # reached where it starts: two joints on their limits
+    bound = (r.q <= lo) | (r.q >= hi)
+    assert r.joints_at_limit == tuple(robot.joint_names[i] for i in np.flatnonzero(bound))
+    assert len(r.joints_at_limit) == 2

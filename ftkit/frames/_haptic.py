@@ -626,7 +626,8 @@ class HapticMapping:
         except OverflowError:
             t = math.inf
         try:
-            now = t if now is None else check_finite_scalar(now, "now")
+            now = t if now is None else (now if type(now) is float and math.isfinite(now)
+                                         else check_finite_scalar(now, "now"))
         except OverflowError:
             raise ValueError(f"now must be finite, got {now!r:.60}") from None
         last = self._last_now

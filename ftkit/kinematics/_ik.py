@@ -304,9 +304,12 @@ class IKSolver:
         """
         target = self._target(T_base_target)
         q = self._seed(q0)
-        cap = self.max_iterations if max_iterations is None else check_integer(
-            max_iterations, "max_iterations", minimum=1
-        )
+        if max_iterations is None:
+            cap = self.max_iterations
+        elif type(max_iterations) is int and max_iterations >= 1:
+            cap = max_iterations
+        else:
+            cap = check_integer(max_iterations, "max_iterations", minimum=1)
         result = self._run(target, q, cap, tracking)
         if not result.converged and not best_effort:
             raise IKError(self._failure(result, cap), result)
@@ -342,7 +345,8 @@ class IKSolver:
             If an input is malformed, as for :meth:`solve`, or `iterations`
             is below 1.
         """
-        cap = check_integer(iterations, "iterations", minimum=1)
+        cap = iterations if type(iterations) is int and iterations >= 1 else check_integer(
+            iterations, "iterations", minimum=1)
         return self.solve(T_base_target, q_prev, best_effort=True, max_iterations=cap, tracking=True)
 
     # ------------------------------------------------------------------ private
@@ -466,9 +470,8 @@ class IKSolver:
             self._at = (q.tobytes(), Jw, G, sigma, T_at)  # one tuple: a reader sees all of it or none
         at_limit: tuple[str, ...] = ()
         if limits:
-            bound = (q <= lo) | (q >= hi)
-            if bound.any():
-                at_limit = tuple(self._names[i] for i in np.flatnonzero(bound))
+            at_limit = tuple(name for x, (lower, upper), name in zip(q.tolist(), bounds, self._names)
+                             if x <= lower or x >= upper)
         return IKResult(
             q=q,
             converged=converged,

@@ -112,7 +112,8 @@ class WorldLink:
         # whole steps from the world's zero to `t`, less those taken: a clock time within a thousandth of a step
         # of a step's end reaches it (a lockstep clock's times sit on a grid of 2**-32 s, see LOCKSTEP_EPOCH_S), and
         # the world's time (a sum of steps) counts as the whole number of steps it is
-        n = int(math.floor((t - self.origin) / w.dt + 1e-3)) - round(w.time / w.dt)
+        dt = w.dt
+        n = int(math.floor((t - self.origin) / dt + 1e-3)) - round(w.time / dt)
         if n <= 0:
             return
         acc, step, wrench = self._acc, w.step, w.data.sensordata[:6]  # a view: each step's wrench in place

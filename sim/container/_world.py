@@ -577,6 +577,7 @@ class ContainerWorld:
         # the same entries as basic slices when they follow each other (a copy of a slice is cheaper than a
         # gather, read at every sample)
         self._q_index = _as_slice(self._arm_qadr)
+        self._ctrl_lo, self._ctrl_hi = self.robot.lower_limits, self.robot.upper_limits  # the servos' range
         self._dq_index = _as_slice(self._arm_dofadr)
         self._site = m.site("ft_site").id
         self._sensor_body = m.body("ft_sensor").id
@@ -691,7 +692,7 @@ class ContainerWorld:
 
     def set_target(self, q: Any) -> None:
         """Command the six joint servos to `q` (rad), clipped to the joint limits."""
-        self.data.ctrl[:] = np.clip(q, self.robot.lower_limits, self.robot.upper_limits)
+        self.data.ctrl[:] = np.clip(q, self._ctrl_lo, self._ctrl_hi)
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by `n` time steps."""
