@@ -58,6 +58,7 @@ from ftkit.teleop import TeleopLoop
 from sim.container import HOME_Q, BoxConfig, ContainerTeleop, ContainerWorld, WristSensor, collect_demonstrations
 from sim.container._calibration import calibrate_world
 from sim.container._demos import INITIAL_POSITIONS, KINDS
+from sim.container._device import LevelTeacher
 from sim.container._teachers import Percept, make_teacher
 from sim.container._teleop import _Hand, _rotvec_matrix
 
@@ -295,16 +296,6 @@ def baseline_collect(jobs: list, workers: int) -> list:
 # ------------------------------------------------------------------ wall clock: the in-process loop
 
 
-class _Gentle:
-    """A hand that keeps the box nearly level (a 0.5 degree circle at 0.2 Hz): the trial lasts."""
-
-    kind = "gentle"
-
-    def tilt(self, percept: Percept, dt: float) -> np.ndarray:
-        a = 2 * math.pi * 0.2 * percept.t
-        return np.deg2rad(0.5) * np.array([math.cos(a), math.sin(a)])
-
-
 class _DirectSensor:
     """The world's sensor read in-process: the node's source and the same quantisation, no bus."""
 
@@ -349,7 +340,7 @@ def in_process_row(rt: ContainerTeleop, seconds: float) -> dict:
     link.reset(HOME_Q, ball_uv=(0.0, 0.0), origin=rt.clock.now())
     rt.arm.enable()
     rt.conditioner.reset()
-    hand = _Hand(link, _Gentle(), R_hb=rt.T_haptic_base[:3, :3], rng=np.random.default_rng(0), press_at=1.0,
+    hand = _Hand(link, LevelTeacher(), R_hb=rt.T_haptic_base[:3, :3], rng=np.random.default_rng(0), press_at=1.0,
                  device=None)
     device = _DirectDevice(rt, hand)
     mapping = HapticMapping(rt.T_haptic_base, force_scale=1.0, max_force=20.0, torque_scale=1.0, max_torque=2.0,
@@ -357,25 +348,32 @@ def in_process_row(rt: ContainerTeleop, seconds: float) -> dict:
     loop = TeleopLoop(_DirectSensor(rt), device, rt.arm, robot=rt.robot, conditioner=rt.conditioner, mapping=mapping,
                       limits=rt.limits, clock=rt.clock, sensor_rate_hz=rt.sensor_rate_hz,
                       haptic_rate_hz=rt.haptic_rate_hz, estimator=False, timing_window=200_000)
-    c0 = time.process_time()
+    c0, w0 = time.process_time(), time.perf_counter()
     loop.run(duration=seconds)
-    cpu = time.process_time() - c0
+    cpu, real_s = time.process_time() - c0, time.perf_counter() - w0
     loop.stop()
     lat = np.array(device.latency[int(rt.sensor_rate_hz):])  # after the first second
     n = loop.timing["force.total"].count
     return {"latency": lat, "timing": {k: loop.timing[k] for k in loop.timing}, "lost": loop.counts.get(
         "deadline.force_missed", 0), "cpu_per_cycle": cpu / max(n, 1), "cycles": n, "state": loop.state.name,
-        "stream_lost": 0, "device_lost": 0}
+        "real_s": real_s, "loop_s": real_s, "timeouts": 0, "rate": rt.sensor_rate_hz}
 
 
 def devices_row(rt: ContainerTeleop, seconds: float) -> dict:
     """One trial through the devices on the wall clock, the hand keeping the box level, probed."""
-    rt.run_trial(_Gentle(), (0.0, 0.0), time_limit=seconds, probe=True)
+    started = time.perf_counter()
+
+    def live(runtime: Any, loop: Any, trial: Any) -> None:  # the row lasts `seconds` of real time
+        if time.perf_counter() - started > seconds:
+            trial.done = True
+
+    rt.run_trial(LevelTeacher(), (0.0, 0.0), time_limit=seconds + 60.0, probe=True, live=live)
     r = rt.last_report
     lat = r.latency[int(rt.sensor_rate_hz):]
     n = r.timing["force.total"].count
     return {"latency": lat[:, 2], "send_to_render": lat[:, 2] - lat[:, 0], "timing": r.timing,
-            "lost": r.lost_samples, "cpu_per_cycle": r.cpu_s / max(n, 1), "cycles": n,
+            "lost": r.lost_samples, "cpu_per_cycle": r.cpu_s / max(n, 1), "cycles": n, "real_s": r.real_s,
+            "loop_s": r.real_s, "timeouts": r.sensor["timeouts"], "rate": rt.sensor_rate_hz,
             "state": "emptied" if r.demonstration.labels["success"] else "ran", "stream_lost": r.stream["lost"],
             "device_lost": r.device["lost"], "rejected": sum(r.stream[k] for k in ("malformed", "unsigned",
                                                                                    "bad_signature", "foreign"))}
@@ -388,32 +386,30 @@ MULTICAST = "udp_multicast:239.74.163.25"
 NODE_READY_S = 120.0
 
 
-class NodeProcess:
-    """``python -m sim.container node --probe`` in a process of its own, on the wall clock.
+class ChildProcess:
+    """``python -m sim.container COMMAND ... --probe FILE`` in a process of its own, on the wall clock.
 
     It ends by itself after `lifetime` seconds (``--duration``) if nobody stops it; :meth:`stop` sends
-    SIGTERM and returns the probe (when each sample was produced, perf_counter seconds; the node's CPU).
+    SIGTERM, waits, and returns its probe (:func:`ftkit.io.read_npz`).  :attr:`ready` is its READY line.
     """
 
-    def __init__(self, folder: str, key: str, can: str, base_id: int, lifetime: float) -> None:
-        import re
+    def __init__(self, args: list[str], probe_path: str, lifetime: float) -> None:
         import select
 
-        self.probe_path = os.path.join(folder, f"node-{base_id:#x}.npz")
+        self.probe_path = probe_path
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sim.container", "node", "--can", can, "--key", key, "--base-id", hex(base_id),
-             "--duration", f"{lifetime:g}", "--probe", self.probe_path],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=root)
+        self.proc = subprocess.Popen([sys.executable, "-m", "sim.container", *args, "--duration", f"{lifetime:g}",
+                                      "--probe", probe_path], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, env=env, cwd=root)
         ready, _, _ = select.select([self.proc.stdout], [], [], NODE_READY_S)
-        line = self.proc.stdout.readline() if ready else ""
-        match = re.search(r"arm=(\S+):(\d+)", line)
-        if not line.startswith("READY") or match is None:
+        self.ready = self.proc.stdout.readline() if ready else ""
+        if not self.ready.startswith("READY"):
             self.proc.kill()
             err = self.proc.communicate()[1]
-            raise RuntimeError(f"the node printed no READY line within {NODE_READY_S:g} s: {line!r} {err[-2000:]}")
-        self.arm = (match.group(1), int(match.group(2)))
+            raise RuntimeError(f"{args[0]} printed no READY line within {NODE_READY_S:g} s: {self.ready!r} "
+                               f"{err[-2000:]}")
+        self.cpu0 = _cpu_of(self.proc.pid)
 
     def stop(self) -> dict:
         import signal
@@ -428,59 +424,99 @@ class NodeProcess:
             self.proc.kill()
             _, err = self.proc.communicate()
         if self.proc.returncode != 0 or not os.path.exists(self.probe_path):
-            raise RuntimeError(f"the node ended with {self.proc.returncode} and no probe: {err[-2000:]}")
-        return read_npz(self.probe_path, f"node probe {self.probe_path!r}")
+            raise RuntimeError(f"the child ended with {self.proc.returncode} and no probe: {err[-2000:]}")
+        return read_npz(self.probe_path, f"probe {self.probe_path!r}")
+
+
+def _cpu_of(pid: int) -> float:
+    """A process's CPU seconds so far (Linux's /proc; NaN elsewhere)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return math.nan
 
 
 def match_node_samples(probed: np.ndarray, node_times: np.ndarray) -> tuple[np.ndarray, int]:
     """Each probed wrench's node sample: the first instant the node produced one after the host's read began.
 
-    `probed` rows are ``(read start, send start, send end, rendered)``; the sample must come before the
-    send (else the read took none of the node's: the row is dropped and counted).  Returns the rows'
-    node instants (NaN when unmatched) and the number unmatched.
+    `probed` rows are ``(seq, read start, send start, send end, rendered)``; the sample must come
+    before the send (else the read took none of the node's: the row is dropped and counted).  Returns
+    the rows' node instants (NaN when unmatched) and the number unmatched.
 
     Examples
     --------
-    >>> probed = np.array([[1.0, 1.3, 1.4, 1.5], [2.0, 2.3, 2.4, 2.5], [3.0, 3.1, 3.2, 3.3]])
+    >>> probed = np.array([[0, 1.0, 1.3, 1.4, 1.5], [1, 2.0, 2.3, 2.4, 2.5], [2, 3.0, 3.1, 3.2, 3.3]])
     >>> t, n = match_node_samples(probed, np.array([1.1, 2.2, 3.5]))
     >>> t.tolist()[:2], bool(np.isnan(t[2])), n
     ([1.1, 2.2], True, 1)
     """
     node_times = np.sort(np.asarray(node_times, dtype=np.float64))
-    idx = np.searchsorted(node_times, probed[:, 0], side="left")
+    idx = np.searchsorted(node_times, probed[:, 1], side="left")
     ok = idx < len(node_times)
     t = np.full(len(probed), np.nan)
     t[ok] = node_times[idx[ok]]
-    t[~(t <= probed[:, 1])] = np.nan
+    t[~(t <= probed[:, 2])] = np.nan
     return t, int(np.isnan(t).sum())
 
 
 def remote_row(calibration: CalibrationFile, conditioner: Any, seconds: float, can: str, rate: float,
-               folder: str, key: str) -> dict:
-    """The world node in its own process (``python -m sim.container node``), the host in this one (run_remote)."""
+               folder: str, key: str, *, device_process: bool = False) -> dict:
+    """The world node in its own process, the host in this one (run_remote), the device here or in a third."""
     import random
+    import re
 
     from sim.container._remote import run_remote
 
     base_id = random.Random().randrange(0x10, 0x70)  # another run on the same group answers to another id
-    node = NodeProcess(folder, key, can, base_id, lifetime=seconds + 120.0)
+    node = ChildProcess(["node", "--can", can, "--key", key, "--base-id", hex(base_id)],
+                        os.path.join(folder, f"node-{base_id:#x}.npz"), lifetime=seconds + 120.0)
+    arm = re.search(r"arm=(\S+):(\d+)", node.ready)
+    node_address = (arm.group(1), int(arm.group(2)))
+    far: list[ChildProcess] = []
+
+    def start_device(stream: tuple[str, int]) -> Any:
+        far.append(ChildProcess(["device", "--stream", f"{stream[0]}:{stream[1]}", "--key", key, "--node",
+                                 f"{node_address[0]}:{node_address[1]}", "--teacher", "level", "--rate", "1000"],
+                                os.path.join(folder, f"device-{base_id:#x}.npz"), lifetime=seconds + 120.0))
+        return lambda: None  # stopped below, once the run is over (its probe read then)
+
+    dev_probe: dict = {}
     try:
-        report = run_remote(calibration, node=node.arm, key=key, can=can, base_id=base_id, controller=_Gentle(),
-                            position=5, time_limit=seconds, sensor_rate_hz=rate, haptic_rate_hz=1000.0,
-                            conditioner=conditioner, probe=True, timing_window=200_000)
+        report = run_remote(calibration, node=node_address, key=key, can=can, base_id=base_id,
+                            controller=LevelTeacher(), position=5, time_limit=seconds + 60.0, sensor_rate_hz=rate,
+                            haptic_rate_hz=1000.0, conditioner=conditioner, probe=True, timing_window=200_000,
+                            device=start_device if device_process else None, max_real_s=seconds)
+        node_cpu = _cpu_of(node.proc.pid) - node.cpu0
+        dev_cpu = _cpu_of(far[0].proc.pid) - far[0].cpu0 if far else math.nan
     finally:
+        if far:
+            dev_probe = far[0].stop()
         probe = node.stop()
     probed = report.extra["probe"]
-    probed = probed[probed[:, 0] >= probed[0, 0] + 1.0] if len(probed) else probed  # after the first second
+    if far:  # the renderings, noted by the device in its process
+        rendered = dict(zip(dev_probe["seq"].tolist(), dev_probe["rendered_perf_s"].tolist()))
+        probed[:, 4] = [rendered.get(int(seq), math.nan) for seq in probed[:, 0]]
+    loop_s = float(probed[-1, 1] - probed[0, 1]) if len(probed) > 1 else math.nan
+    probed = probed[probed[:, 1] >= probed[0, 1] + 1.0] if len(probed) else probed  # after the first second
     t_node, unmatched = match_node_samples(probed, probe["source_perf_s"])
-    ok = ~np.isnan(t_node)
+    ok = ~np.isnan(t_node) & np.isfinite(probed[:, 4])
     n = report.timing["force.total"].count
     x = report.extra
-    return {"latency": probed[ok, 3] - t_node[ok], "send_to_render": probed[:, 3] - probed[:, 1],
-            "request": t_node[ok] - probed[ok, 0], "timing": report.timing, "lost": report.lost_samples,
-            "late": x["late"], "cpu_per_cycle": report.cpu_s / max(n, 1),
-            "node_cpu_per_cycle": float(probe["cpu_s"]) / max(n, 1), "prefetched": x["arm_prefetched"], "real_s": report.real_s, "cycles": n, "unmatched": unmatched,
-            "state": x["state"], "stream_lost": report.stream["lost"], "device_lost": report.device["lost"]}
+    cpu = {"host": report.cpu_s / max(n, 1), "node": node_cpu / max(n, 1)}
+    if far:
+        cpu["device"] = dev_cpu / max(n, 1)
+    device_lost = int(dev_probe["device_lost"]) if "device_lost" in dev_probe else report.device.get("lost", 0)
+    return {"latency": probed[ok, 4] - t_node[ok], "send_to_render": (probed[:, 4] - probed[:, 2])[
+        np.isfinite(probed[:, 4])], "request": t_node[ok] - probed[ok, 1], "timing": report.timing,
+        "lost": report.lost_samples + x["late"], "timeouts": report.lost_samples, "late": x["late"], "rate": rate,
+        "cpu": cpu, "cpu_per_cycle": report.cpu_s / max(n, 1), "cycles": n, "unmatched": unmatched,
+        "prefetched": x["arm_prefetched"], "real_s": report.real_s, "state": x["state"],
+        "stream_lost": report.stream["lost"], "device_lost": device_lost,
+        "unrendered": int(np.sum(~np.isfinite(probed[:, 4]))),
+        "counts": dict(report.counts), "loop_s": loop_s,
+        "faults": {k: v for k, v in report.counts.items() if k.startswith(("fault", "engage", "disengage"))}}
 
 
 def _pct(x: np.ndarray) -> str:
@@ -497,30 +533,70 @@ def _stage(timing: dict, name: str) -> str:
     return f"{s.p50 * 1e3:7.3f} {s.p99 * 1e3:7.3f}"
 
 
-def wall_rows(calibration: CalibrationFile, seconds: float, can: str, label: str) -> list[str]:
-    out = [f"wall clock, {seconds:g} s per row, haptic 1 kHz, {label} (load average {os.getloadavg()[0]:.1f})",
-           f"{'row':32s} {'latency p50':>11s} {'p99':>7s} {'max ms':>7s} | {'read':>7s} {'p99':>7s} | "
+def _s2r(row: dict) -> str:
+    s2r = row.get("send_to_render", np.zeros(0))
+    if not len(s2r):
+        return f"{'(direct)':>12s} {'-':>7s}"
+    return f"{np.percentile(s2r, 50) * 1e3:12.3f} {np.percentile(s2r, 99) * 1e3:7.3f}"
+
+
+def _line(name: str, row: dict) -> str:
+    t = row["timing"]
+    skipped = max(0, round(row["loop_s"] * row["rate"]) - row["cycles"])  # periods the loop never ran
+    lost = f"{row['timeouts']}+{skipped}"
+    cpu = row.get("cpu", {"host": row["cpu_per_cycle"]})
+    cpu_txt = "/".join(f"{v * 1e3:.2f}" for v in cpu.values())
+    rate = row["cycles"] / row["loop_s"]
+    return (f"{name:34s} {_pct(row['latency']):>27s} | {_stage(t, 'force.read')} | {_stage(t, 'force.condition')} | "
+            f"{_stage(t, 'force.map')} | {_stage(t, 'force.send')} | {_s2r(row)} | {lost:>9s} {rate:6.0f} "
+            f"{cpu_txt}")
+
+
+def wall_rows(calibration: CalibrationFile, seconds: float, can: str, label: str, *, split_can: str,
+              split: bool = True) -> list[str]:
+    """The wall-clock table: per sensor rate, in-process, devices in one process, node | host, node | host | device."""
+    import tempfile
+
+    from devices.haptic import create_key_file
+
+    out = [f"wall clock, {seconds:g} s per row, haptic 1 kHz, {label} (load average {os.getloadavg()[0]:.1f}); "
+           f"processes split by '|' on {split_can}",
+           f"{'row':34s} {'latency p50':>11s} {'p99':>7s} {'max ms':>7s} | {'read':>7s} {'p99':>7s} | "
            f"{'cond':>7s} {'p99':>7s} | {'map':>7s} {'p99':>7s} | {'send':>7s} {'p99':>7s} | "
-           f"{'send->render':>12s} {'p99':>7s} | lost  cpu/cycle ms"]
-    for rate in (1000.0, 100.0):
-        with ContainerTeleop(calibration, clock="wall", can=can, sensor_rate_hz=rate, haptic_rate_hz=1000.0,
-                             timing_window=200_000) as rt:
-            base = in_process_row(rt, seconds)
-            dev = devices_row(rt, seconds)
-        for name, row in ((f"in-process, sensor {rate:g} Hz", base), (f"devices, sensor {rate:g} Hz", dev)):
-            t = row["timing"]
-            s2r = row.get("send_to_render", np.zeros(0))
-            s2r_txt = (f"{np.percentile(s2r, 50) * 1e3:12.3f} {np.percentile(s2r, 99) * 1e3:7.3f}" if len(s2r)
-                       else f"{'(direct)':>12s} {'-':>7s}")
-            lost = f"{row['lost']}" + (f"+{row['stream_lost']}p+{row['device_lost']}w" if name.startswith("dev") else "")
-            out.append(f"{name:32s} {_pct(row['latency']):>27s} | {_stage(t, 'force.read')} | "
-                       f"{_stage(t, 'force.condition')} | {_stage(t, 'force.map')} | {_stage(t, 'force.send')} | "
-                       f"{s2r_txt} | {lost:5s} {row['cpu_per_cycle'] * 1e3:6.3f}")
-        p99_dev = np.percentile(dev["latency"], 99) if len(dev["latency"]) else math.nan
-        p99_base = np.percentile(base["latency"], 99) if len(base["latency"]) else math.nan
-        out.append(f"{'':32s} p99 ratio devices / in-process {p99_dev / p99_base:5.1f}x; {dev['cycles']} vs "
-                   f"{base['cycles']} force cycles ({seconds * rate:.0f} due)")
-    return out
+           f"{'send->render':>12s} {'p99':>7s} | {'lost':>9s} {'Hz':>6s} cpu/cycle ms (host/node/device)",
+           "  (ms; lost: requests unanswered + sensor periods the loop skipped; Hz: force cycles per second of the "
+           "loop; cpu per force cycle of each process)"]
+    notes = []
+    with tempfile.TemporaryDirectory(prefix="ftkit-bench-") as folder:
+        key = os.path.join(folder, "link.key")
+        create_key_file(key)
+        for rate in (1000.0, 100.0):
+            rows = []
+            with ContainerTeleop(calibration, clock="wall", can=can, sensor_rate_hz=rate, haptic_rate_hz=1000.0,
+                                 timing_window=200_000) as rt:
+                rows.append((f"in-process, sensor {rate:g} Hz", in_process_row(rt, seconds)))
+                rows.append((f"devices, sensor {rate:g} Hz", devices_row(rt, seconds)))
+                conditioner = rt.conditioner
+            if split:
+                rows.append((f"node | host+device, {rate:g} Hz", remote_row(
+                    calibration, conditioner, seconds, split_can, rate, folder, key)))
+                rows.append((f"node | host | device, {rate:g} Hz", remote_row(
+                    calibration, conditioner, seconds, split_can, rate, folder, key, device_process=True)))
+            base = rows[0][1]
+            p99_base = np.percentile(base["latency"], 99) if len(base["latency"]) else math.nan
+            for name, row in rows:
+                out.append(_line(name, row))
+            for name, row in rows[1:]:
+                p99 = np.percentile(row["latency"], 99) if len(row["latency"]) else math.nan
+                extra = ""
+                if "unmatched" in row:
+                    extra = (f"; node request hop p50/p99 {np.percentile(row['request'], 50) * 1e3:.3f}/"
+                             f"{np.percentile(row['request'], 99) * 1e3:.3f} ms, {row['late']} late cycles, "
+                             f"{row['unmatched']} unmatched, {row['unrendered']} unrendered, faults {row['faults']}")
+                notes.append(f"  {name}: p99 {p99 / p99_base:4.1f}x in-process; {row['cycles']} force cycles "
+                             f"({row['loop_s'] * rate:.0f} due); {row['stream_lost']} poses and "
+                             f"{row['device_lost']} wrenches lost{extra}")
+    return out + notes
 
 
 def sim_rows(calibration: CalibrationFile, n_positions: int, per_position: int, workers: int,
@@ -559,7 +635,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="per wall-clock row (default: 60)")
     parser.add_argument("--load", action="store_true", help="also run the wall rows with one core kept busy")
-    parser.add_argument("--can", default="virtual", help="the bus (default: virtual; e.g. socketcan:vcan0)")
+    parser.add_argument("--can", default="virtual",
+                        help="the bus (default: virtual, and udp_multicast for the rows split across processes, "
+                             "which a virtual bus cannot join; e.g. socketcan:vcan0 for all)")
+    parser.add_argument("--skip-split", action="store_true", help="no rows split across processes")
     parser.add_argument("--demos", type=int, nargs=2, default=(2, 4), metavar=("POSITIONS", "PER_POSITION"))
     parser.add_argument("--full", action="store_true", help="the paper's 11 x 20 demonstrations")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
@@ -575,12 +654,14 @@ def main(argv: list[str] | None = None) -> int:
     calibration = calibrate_world(seed=0)
     lines: list[str] = []
     if not args.skip_wall:
-        lines += wall_rows(calibration, args.seconds, args.can, "idle" if not args.load else "no extra load")
+        split_can = MULTICAST if args.can.split(":")[0] == "virtual" else args.can
+        kw = {"split_can": split_can, "split": not args.skip_split}
+        lines += wall_rows(calibration, args.seconds, args.can, "idle" if not args.load else "no extra load", **kw)
         if args.load:
             hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
             try:
                 time.sleep(1.0)
-                lines += [""] + wall_rows(calibration, args.seconds, args.can, "one core kept busy")
+                lines += [""] + wall_rows(calibration, args.seconds, args.can, "one core kept busy", **kw)
             finally:
                 hog.kill()
                 hog.wait()

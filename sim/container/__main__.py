@@ -1,4 +1,4 @@
-"""Command line of the container world: ``python -m sim.container {impact,calibrate,teleop,demos,experiment,train,evaluate,teach-online,node,remote}``.
+"""Command line of the container world: ``python -m sim.container {impact,calibrate,teleop,demos,experiment,train,evaluate,teach-online,node,remote,device}``.
 
 Examples
 --------
@@ -16,6 +16,7 @@ Examples
     python -m sim.container teach-online --learner lwpr --demos 11 --plot online.png
     python -m sim.container node --can socketcan:vcan0 --key arm.key     # the world as its own sensor node
     python -m sim.container remote --node 127.0.0.1:PORT --key arm.key --can socketcan:vcan0   # its host
+    python -m sim.container device --stream 127.0.0.1:PORT --key arm.key --node 127.0.0.1:PORT  # the operator's device
 
 Exit status: 0 success, 1 the work failed, 2 usage errors.
 """
@@ -119,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from sim.container._node import add_commands as add_node_commands
 
-    add_node_commands(sub)  # node, remote: the world as a sensor node of its own, and its host
+    add_node_commands(sub)  # node, remote, device: the world as a sensor node of its own, its host, the device
     return parser
 
 

@@ -54,6 +54,7 @@ import hmac
 import ipaddress
 import logging
 import math
+import select
 import socket
 import struct
 import threading
@@ -222,6 +223,8 @@ class ArmServer:
                                    socket.SOCK_DGRAM)
         self._sock.bind((host, int(port)))
         self._sock.settimeout(0.2)
+        self._poller = select.poll()  # serve_waiting: whether anything waits
+        self._poller.register(self._sock, select.POLLIN)
         self.address: tuple[str, int] = self._sock.getsockname()[:2]
         self.counts = {name: 0 for name in ("state", "target", "hold", "stop", "enable", "reset", "clock",
                                             "rejected", "stale", "refused", "errors")}
@@ -243,6 +246,30 @@ class ArmServer:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(2.0)
 
+    def fileno(self) -> int:
+        """The socket's descriptor, for a caller that waits on several (:meth:`serve_waiting`)."""
+        return self._sock.fileno()
+
+    def serve_waiting(self) -> int:
+        """Serve every request waiting on the socket now, in the caller's thread (a server not started).
+
+        For a node that serves its bus and its arm from one thread (no lock of the interpreter passed
+        between two); returns the datagrams taken.
+        """
+        if self._thread.is_alive():
+            raise ArmLinkError("serve_waiting() serves a server without its thread; this one was started")
+        n = 0
+        while not self._stop.is_set():
+            if not self._poller.poll(0):
+                return n
+            try:
+                data, sender = self._sock.recvfrom(_MAX_DATAGRAM)
+            except OSError:  # socket.timeout included: nothing after all
+                return n
+            n += 1
+            self._take(data, sender)
+        return n
+
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
@@ -255,17 +282,21 @@ class ArmServer:
                 return
             if self._stop.is_set():
                 return  # closed (or killed) while this one arrived: it is not obeyed
+            self._take(data, sender)
+
+    def _take(self, data: bytes, sender: tuple) -> None:
+        """Handle one datagram and answer it."""
+        try:
+            reply = self._handle(data, sender)
+        except Exception:  # noqa: BLE001 - a request the world cannot take never ends the server
+            self.counts["errors"] += 1
+            logger.exception("the arm server could not serve a request")
+            return
+        if reply is not None:
             try:
-                reply = self._handle(data, sender)
-            except Exception:  # noqa: BLE001 - a request the world cannot take never ends the server
-                self.counts["errors"] += 1
-                logger.exception("the arm server could not serve a request")
-                continue
-            if reply is not None:
-                try:
-                    self._sock.sendto(reply, sender)
-                except OSError as exc:
-                    logger.debug("cannot answer %s: %s", sender, exc)
+                self._sock.sendto(reply, sender)
+            except OSError as exc:
+                logger.debug("cannot answer %s: %s", sender, exc)
 
     def _handle(self, data: bytes, sender: tuple) -> bytes | None:
         msg = None if not _is_loopback(sender[0]) else self._codec.unpack(data)

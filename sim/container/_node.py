@@ -70,6 +70,10 @@ class WorldNode:
         (see the module notes).
     probe : bool, default False
         Keep the instant of every sample the node produces (:attr:`source_times`).
+    threaded : bool, default True
+        The sensor node and the arm's server each on a thread of its own (:meth:`start`); False: both
+        served by :meth:`serve` in the caller's thread (a bus with a ``fileno``), so that neither waits
+        for the other's hold of the interpreter's lock.
 
     Attributes
     ----------
@@ -84,7 +88,8 @@ class WorldNode:
     """
 
     def __init__(self, bus: Any, key: bytes, *, config: Any = None, seed: int = 0, base_id: int = 0x20,
-                 host: str = "127.0.0.1", port: int = 0, clock: str = "wall", probe: bool = False) -> None:
+                 host: str = "127.0.0.1", port: int = 0, clock: str = "wall", probe: bool = False,
+                 threaded: bool = True) -> None:
         from devices.ftcan import SensorEmulator
         from sim.container._sensor import WristSensor
         from sim.container._world import HOME_Q, BoxConfig, ContainerWorld
@@ -103,11 +108,15 @@ class WorldNode:
         self.arm = SimArm(self.link)
         if not isinstance(probe, bool):
             raise TypeError(f"probe must be a bool, got {probe!r}")
+        if not isinstance(threaded, bool):
+            raise TypeError(f"threaded must be a bool, got {threaded!r}")
+        self.threaded = threaded
+        self._bus = bus
         self.source_times = array("d")
         self._cpu0 = time.process_time()
         self.sensor = SensorEmulator(bus, self._probed_source if probe else self.link.source, base_id=base_id,
                                      calibration=sensor_calibration(self.world.sensor), gauge_noise=0.0,
-                                     clock=self.clock, time_origin=0.0, seed=0)
+                                     clock=self.clock, time_origin=0.0, seed=0, threaded=threaded)
         del self.source_times[:]  # the emulator's check of the source at its construction produced no sample
         self.server = ArmServer(self.arm, key, host=host, port=port,
                                 set_clock=None if clock == "wall" else self._set_clock)
@@ -149,8 +158,30 @@ class WorldNode:
 
     def start(self) -> WorldNode:
         self.sensor.start()
-        self.server.start()
+        if self.threaded:
+            self.server.start()
         return self
+
+    def serve(self, stop: threading.Event, *, until: float | None = None) -> None:
+        """Serve the bus and the arm link in this thread until `stop` is set or :func:`time.monotonic` passes `until`.
+
+        For a node made with ``threaded=False`` (and started): one wait on both descriptors, each
+        request answered as it comes.
+        """
+        import select
+
+        if self.threaded:
+            raise RuntimeError("serve() serves a node made with threaded=False; this one has its threads")
+        bus_fd, arm_fd = self._bus.fileno(), self.server.fileno()
+        poller = select.poll()
+        poller.register(bus_fd, select.POLLIN)
+        poller.register(arm_fd, select.POLLIN)
+        while not stop.is_set() and (until is None or time.monotonic() < until):
+            for fd, _ in poller.poll(200):
+                if fd == bus_fd:
+                    self.sensor.service(0.0)
+                else:
+                    self.server.serve_waiting()
 
     def stop(self) -> None:
         """Stop the sensor node and the arm's server (twice is safe)."""
@@ -175,7 +206,7 @@ class WorldNode:
 
 
 def add_commands(sub: Any) -> None:
-    """Add ``node`` and ``remote`` to the container world's command line (each sets its ``handler``)."""
+    """Add ``node``, ``remote`` and ``device`` to the container world's command line (each sets its ``handler``)."""
     from sim.container._remote import _positive, add_remote_command
 
     p = sub.add_parser("node", help="the world as its own process: its wrist sensor as a CAN node, its arm "
@@ -193,6 +224,30 @@ def add_commands(sub: Any) -> None:
                    "(perf_counter seconds) and the node's CPU time to FILE (.npz)")
     p.set_defaults(handler=_node)
     add_remote_command(sub)
+    from sim.container._device import add_device_command
+
+    add_device_command(sub)
+
+
+def probe_path_ok(path: Any) -> bool:
+    """Whether ``--probe``'s file can be written (None: no probe asked for); a one-line error on stderr if not."""
+    if path is None:
+        return True
+    from ftkit.io import check_output_path
+
+    try:
+        check_output_path(path)
+    except (ValueError, OSError) as exc:
+        print(f"error: --probe: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
+def _has_fileno(bus: Any) -> bool:
+    try:
+        return bus.fileno() >= 0
+    except (NotImplementedError, OSError, ValueError, AttributeError):
+        return False
 
 
 def _port(text: str) -> int:
@@ -214,14 +269,8 @@ def _node(args: Any) -> int:
         print(f"error: --can: {exc}", file=sys.stderr)
         return 2
     key = arm_link_key(args.key)
-    if args.probe is not None:
-        from ftkit.io import check_output_path
-
-        try:
-            check_output_path(args.probe)
-        except (ValueError, OSError) as exc:
-            print(f"error: --probe: {exc}", file=sys.stderr)
-            return 2
+    if not probe_path_ok(args.probe):
+        return 2
     try:
         bus = can.Bus(interface=interface, channel=channel)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
@@ -230,12 +279,17 @@ def _node(args: Any) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port, clock=args.clock,
-                       probe=args.probe is not None) as node:
+        from sim.container._bus import echo_free
+
+        threaded = not _has_fileno(bus)  # one thread serves both where the bus can be waited on with the socket
+        with WorldNode(echo_free(bus, interface), key, seed=args.seed, base_id=args.base_id, port=args.port,
+                       clock=args.clock, probe=args.probe is not None, threaded=threaded) as node:
             host, port = node.server.address
             print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} clock={args.clock} arm={host}:{port}",
                   flush=True)
             deadline = None if args.duration is None else time.monotonic() + args.duration
+            if not threaded:
+                node.serve(stop, until=deadline)
             while not stop.wait(0.2):
                 if deadline is not None and time.monotonic() >= deadline:
                     break

@@ -68,6 +68,31 @@ class _ProbedSensor:
         return self.sensor.read()
 
 
+class _FarHand:
+    """The trial's view of an operator whose hand and device run elsewhere: never pressed here, nothing felt.
+
+    The far hand presses by itself; it is not asked to press again when the loop drops out.
+    """
+
+    teacher = "elsewhere"
+    t_press = None
+    rendered: dict = {}
+    felt: list = []
+
+    def repress(self) -> None:
+        pass
+
+    def reengage(self) -> None:
+        pass
+
+
+def _device_stats(emulator: Any) -> dict:
+    """The emulator's counters (none for a device elsewhere)."""
+    from sim.container._teleop import _stats
+
+    return {} if emulator is _FarHand else _stats(emulator.stats)
+
+
 class RemoteLink:
     """What the host knows of the world, for the operator's hand and the trial: the node's last state reply.
 
@@ -114,6 +139,8 @@ def run_remote(
     probe: bool = False,
     timing_window: int = 8192,
     arm_prefetch: bool | None = None,
+    device: Callable[[tuple[str, int]], Callable[[], Any]] | None = None,
+    max_real_s: float | None = None,
 ) -> Any:
     """One teleoperated demonstration against a world node in another process, on the wall clock or in lockstep.
 
@@ -160,9 +187,10 @@ def run_remote(
         filter redesigned.
     probe : bool, default False
         Time every wrench: ``latency`` rows ``(send start, send end, rendered)`` in real seconds after the
-        start of the sensor read it came from, and ``extra["probe"]`` the same four instants per wrench
-        (read start first), seconds of :func:`time.perf_counter`, which a node started with ``--probe``
-        on this machine reads too (its sample is the first of its instants after the read start).
+        start of the sensor read it came from, and ``extra["probe"]`` rows ``(seq, read start, send start,
+        send end, rendered)`` per wrench sent (NaN: not seen rendered), seconds of :func:`time.perf_counter`,
+        which a node started with ``--probe`` on this machine reads too (its sample is the first of its
+        instants after the read start).
     timing_window : int, default 8192
         Runs per stage kept for the loop's percentiles.
     arm_prefetch : bool, optional
@@ -171,6 +199,14 @@ def run_remote(
         conditioner's ``state_tolerance_s`` old, stamped with their time): the link's round trip leaves
         the force path.  By default on the wall clock; never in lockstep (each request is answered at the
         host's time before the next goes).
+    device : callable, optional
+        The operator's device elsewhere (wall clock only): ``device(stream_address)`` starts it (e.g.
+        ``python -m sim.container device``, :mod:`sim.container._device`, in a process of its own) and
+        returns the function that stops it; this process then runs no device and no hand (the report's
+        ``device`` counters and ``felt`` are empty, the probe's renderings NaN: the device notes them).
+    max_real_s : float, optional
+        End the trial after this many real seconds of the loop (wall clock), whatever `time_limit`
+        says: a benchmark's row lasts as long whatever rate the loop keeps.
 
     Returns
     -------
@@ -191,6 +227,8 @@ def run_remote(
     from ftkit.io import COMMANDERS, DemoRecorder
     from ftkit.kinematics import Robot
     from ftkit.teleop import SafetyLimits, TeleopLoop, teleop_channels
+    from ftkit.validation import check_positive
+    from sim.container._bus import echo_free
     from sim.container._demos import INITIAL_POSITIONS
     from sim.container._sensor import WristSensor
     from sim.container._teachers import make_teacher
@@ -225,6 +263,10 @@ def run_remote(
         raise TypeError(f"conditioner must be a WrenchConditioner or None, got {type(conditioner).__name__}")
     if not isinstance(probe, bool):
         raise TypeError(f"probe must be a bool, got {probe!r}")
+    if max_real_s is not None:
+        max_real_s = check_positive(max_real_s, "max_real_s")
+        if clock != "wall":
+            raise ValueError("max_real_s bounds a trial on the wall clock only")
     conditioner.reset()
     if abs(conditioner.fs - sensor_rate_hz) > 1e-9 * sensor_rate_hz:
         raise ValueError(f"sensor_rate_hz={sensor_rate_hz:g} is not the calibration filter's {conditioner.fs:g} Hz")
@@ -256,10 +298,15 @@ def run_remote(
         if lockstep:  # start on the node's time, and find now a node that keeps its own (it refuses the clock)
             host_clock.set(arm.state().t)
             arm.set_clock(host_clock.now())
-        sensor = FTSensor(bus, base_id=base_id, timeout=can_timeout, clock=host_clock)
+        sensor = FTSensor(echo_free(bus, interface), base_id=base_id, timeout=can_timeout, clock=host_clock)
         closers.append(sensor.close)
         stream = HapticStream(signing=signing, clock=host_clock, threaded=not lockstep).open()
         closers.append(stream.close)
+        if device is not None:  # the operator's device elsewhere: started now, its first pose pins it
+            if lockstep:
+                raise ValueError("device= runs the operator's device elsewhere on the wall clock only")
+            closers.append(device(stream.address))
+            stream.wait_for_pose(timeout=IO_TIMEOUT_S)
         recorder = None
         if record is not None:
             recorder = DemoRecorder(record, channels=demo_channels(robot), calibration=calibration, overwrite=True,
@@ -272,19 +319,23 @@ def run_remote(
         arm.state()
         link = RemoteLink(arm, host_clock, origin)
         labels["origin_s"] = origin
-        hand = _Hand(link, controller, R_hb=T_haptic_base[:3, :3], rng=np.random.default_rng(s_hand),
-                     press_at=WARMUP_S, device=None)
-        device = HapticEmulator(stream.address, signing=signing, hand=hand, clock=host_clock, rate_hz=haptic_rate_hz,
-                                max_force=20.0, max_torque=2.0, watchdog_s=0.05, history=1, stepped=lockstep,
-                                threaded=not lockstep).start()
-        closers.append(device.stop)
-        if probe:
-            hand.device = device  # the hand notes the first period that renders each wrench
-        if lockstep:  # pin the device: one pose crosses before the loop starts
-            seq = device.tick()
-            stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
+        if device is not None:
+            hand: Any = _FarHand()
+            emulator: Any = _FarHand
         else:
-            stream.wait_for_pose(timeout=IO_TIMEOUT_S)
+            hand = _Hand(link, controller, R_hb=T_haptic_base[:3, :3], rng=np.random.default_rng(s_hand),
+                         press_at=WARMUP_S, device=None)
+            emulator = HapticEmulator(stream.address, signing=signing, hand=hand, clock=host_clock,
+                                      rate_hz=haptic_rate_hz, max_force=20.0, max_torque=2.0, watchdog_s=0.05,
+                                      history=1, stepped=lockstep, threaded=not lockstep).start()
+            closers.append(emulator.stop)
+            if probe:
+                hand.device = emulator  # the hand notes the first period that renders each wrench
+            if lockstep:  # pin the device: one pose crosses before the loop starts
+                seq = emulator.tick()
+                stream.wait_for_pose(newer_than=seq - 1, timeout=IO_TIMEOUT_S)
+            else:
+                stream.wait_for_pose(timeout=IO_TIMEOUT_S)
         # the trial of ContainerTeleop on the same clock: on the wall clock the operator presses again when
         # the loop drops out; in lockstep nothing drops out but a dead node, and the trial ends with the loop
         shim = types.SimpleNamespace(link=link, specs=teleop_channels(robot), clock_name=clock, reengage=not lockstep)
@@ -299,7 +350,7 @@ def run_remote(
                           sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz, estimator=False,
                           timing_window=timing_window)
         trial.loop = loop
-        before = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
+        before = (_stats(sensor.stats), _stats(stream.stats), _device_stats(emulator))
         begun = [False]
 
         def until(lp: Any) -> bool:
@@ -308,11 +359,14 @@ def run_remote(
                 begun[0] = True
                 if on_begin is not None:
                     on_begin(link.world_time(host_clock.now()))
+            if max_real_s is not None and time.perf_counter() - started > max_real_s:
+                return True  # the trial's real time is up (a benchmark's row): it ends as a timeout would
             return trial.done
 
+        started = time.perf_counter()
         try:
             if lockstep:
-                run_lockstep(loop, clock=host_clock, device=device, stream=stream, haptic=haptic, origin=origin,
+                run_lockstep(loop, clock=host_clock, device=emulator, stream=stream, haptic=haptic, origin=origin,
                              period=1.0 / haptic_rate_hz, ratio=ratio, done=lambda: trial.done,
                              after_motion=lambda: until(loop), set_node_clock=_node_clock_setter(arm, origin))
             else:
@@ -320,7 +374,7 @@ def run_remote(
         finally:
             loop.stop("trial over")
             if lockstep:  # the stop's zero wrench reaches the device now, as its thread would take it
-                device.poll()
+                emulator.poll()
         success = trial.status == STATUS_EMPTIED
         if recorder is not None and trial.begun:
             recorder.end(success=success)
@@ -333,15 +387,16 @@ def run_remote(
         last = trial.rows["t"][-1] if trial.rows["t"] else -math.inf
         zero = felt[(felt[:, 0] > last) & ~np.any(felt[:, 1:], axis=1), 0]
         stops = [t for t, kind, _ in trial.events if kind == "stop"]
-        after = (_stats(sensor.stats), _stats(stream.stats), _stats(device.stats))
-        probed = np.array([(*haptic.sent[seq], hand.rendered[seq]) for seq in haptic.sent if seq in hand.rendered],
-                          dtype=np.float64).reshape(-1, 4)
+        after = (_stats(sensor.stats), _stats(stream.stats), _device_stats(emulator))
+        rendered = hand.rendered
+        probed = np.array([(seq, *sent, rendered.get(seq, math.nan)) for seq, sent in haptic.sent.items()],
+                          dtype=np.float64).reshape(-1, 5)
         sensor_d, stream_d, device_d = ({k: int(a[k]) - int(b.get(k, 0)) for k in a} for a, b in zip(after, before))
         return TrialReport(
             demonstration=demo, clock=clock, sensor_rate_hz=sensor_rate_hz, haptic_rate_hz=haptic_rate_hz,
             felt=felt, events=list(trial.events),
             counts=dict(loop.counts), timing={k: loop.timing[k] for k in loop.timing}, sensor=sensor_d,
-            stream=stream_d, device=device_d, latency=probed[:, 1:] - probed[:, :1], lost_samples=int(sensor_d["timeouts"]),
+            stream=stream_d, device=device_d, latency=(probed[:, 2:] - probed[:, 1:2])[np.isfinite(probed[:, 4])], lost_samples=int(sensor_d["timeouts"]),
             real_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0,
             extra={"late": int(loop.counts.get("deadline.force_missed", 0)), "arm_timeouts": arm.timeouts,
                    "state": loop.state.name, "faults": loop.faults.name or "NONE", "origin": origin,
