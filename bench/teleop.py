@@ -1,20 +1,33 @@
 """Benchmark: the container world through the device adapters against in-process loops, in the same run.
 
-**Wall clock** (``--seconds``, default 60 per row): the world behind the real
-adapters (:class:`sim.container.ContainerTeleop`: the sensor node on a
-python-can bus, :class:`devices.ftcan.FTSensor`, :class:`ftkit.teleop.TeleopLoop`,
-the signed MAVLink 2 stream over UDP 127.0.0.1 to the emulated device, whose
-hand holds the box nearly level), sensor at 1 kHz and at 100 Hz, haptic at
-1 kHz.  Latency from the node producing a sample (its request reaching the
-node) to the emulated device rendering its force (the first device period
-that renders it), p50/p99/max; per stage: CAN request -> reply
-(``FTSensor.read``, the loop's ``force.read``), conditioning, mapping,
-``send_wrench``, and MAVLink send -> render; samples lost; process CPU per
-force cycle.  The baseline, **in-process**, is the same loop, world, arm,
-conditioner, mapping and hand with the devices replaced by direct calls (a
-sensor that reads the world, a device that renders what it is sent and asks
-the hand for the pose): its latency is the processing alone.  ``--load`` runs
-the rows again while another process keeps one core busy.
+**Wall clock** (``--seconds`` of real time per row, default 60), sensor at 1 kHz and at 100 Hz, haptic
+at 1 kHz, the operator's hand keeping the box nearly level (:class:`sim.container._device.LevelTeacher`),
+four rows per sensor rate:
+
+- **in-process** (the baseline): the same loop, world, arm, conditioner, mapping and hand with the
+  devices replaced by direct calls (a sensor that reads the world, a device that renders what it is
+  sent and asks the hand for the pose): the processing alone;
+- **devices**: everything behind the real adapters in this one process
+  (:class:`sim.container.ContainerTeleop`: the sensor node on a python-can bus, ``FTSensor``,
+  ``TeleopLoop``, the signed MAVLink 2 stream over UDP 127.0.0.1 to the emulated device);
+- **node | host+device**: the world node in a process of its own (``python -m sim.container node``:
+  the world, its sensor node, the arm served over the signed arm link), the host here
+  (:func:`sim.container._remote.run_remote`: ``FTSensor``, ``TeleopLoop``, the stream, the device
+  and the hand), over a bus both processes open: ``udp_multicast`` (``--can`` another, e.g.
+  ``socketcan:vcan0``);
+- **node | host | device**: the device and the hand in a third process too (``python -m
+  sim.container device``; the hand sees the world as a watcher of the arm link).
+
+Columns: latency from the node producing a sample (its ``source`` call) to the emulated device
+rendering its force (the first device period that renders it), p50/p99/max; per stage: CAN request ->
+reply (the loop's ``force.read``), conditioning (with the arm's joints), mapping, ``send_wrench``, and
+MAVLink send -> render; lost (requests unanswered + sensor periods the loop skipped); the force
+cycles per second the loop kept; each process's CPU per force cycle.  Every instant is
+:func:`time.perf_counter` (``CLOCK_MONOTONIC`` on Linux), which every process on the machine reads
+alike: the node writes when it produced each sample (``--probe``), the device when it rendered each
+wrench, the host when each read began and each send went; a wrench's sample is the node's first
+after its read began (python-can's own frame stamps are Unix time, not used).  ``--load`` runs the
+rows again while another process keeps one core busy.
 
 **Simulated clock**: demonstrations per minute through the devices
 (:func:`sim.container.collect_demonstrations`) against the in-process path
@@ -26,7 +39,7 @@ CI preset's 2 x 4 by default), ``--full`` the paper's 11 x 20.
 Usage::
 
     python bench/teleop.py                    # 60 s per wall row, 8 demonstrations
-    python bench/teleop.py --seconds 10 --load
+    python bench/teleop.py --seconds 20 --load --skip-sim   # take /tmp/ftkit-bench.lock on a shared machine
     python bench/teleop.py --skip-wall --full --workers 2
     python bench/teleop.py --skip-wall --repeat 3   # the ratio's median over three back-to-back runs
 
@@ -462,8 +475,12 @@ def match_node_samples(probed: np.ndarray, node_times: np.ndarray) -> tuple[np.n
 
 
 def remote_row(calibration: CalibrationFile, conditioner: Any, seconds: float, can: str, rate: float,
-               folder: str, key: str, *, device_process: bool = False) -> dict:
-    """The world node in its own process, the host in this one (run_remote), the device here or in a third."""
+               folder: str, key: str, *, device_process: bool = False, motion_hz: float = 1000.0) -> dict:
+    """The world node in its own process, the host in this one (run_remote), the device here or in a third.
+
+    `motion_hz` is the loop's motion path's rate (poses taken, inverse kinematics, arm targets) when the
+    device runs apart, at 1 kHz whatever it is.
+    """
     import random
     import re
 
@@ -486,7 +503,8 @@ def remote_row(calibration: CalibrationFile, conditioner: Any, seconds: float, c
     try:
         report = run_remote(calibration, node=node_address, key=key, can=can, base_id=base_id,
                             controller=LevelTeacher(), position=5, time_limit=seconds + 60.0, sensor_rate_hz=rate,
-                            haptic_rate_hz=1000.0, conditioner=conditioner, probe=True, timing_window=200_000,
+                            haptic_rate_hz=motion_hz if device_process else 1000.0, conditioner=conditioner,
+                            probe=True, timing_window=200_000,
                             device=start_device if device_process else None, max_real_s=seconds)
         node_cpu = _cpu_of(node.proc.pid) - node.cpu0
         dev_cpu = _cpu_of(far[0].proc.pid) - far[0].cpu0 if far else math.nan
@@ -582,6 +600,10 @@ def wall_rows(calibration: CalibrationFile, seconds: float, can: str, label: str
                     calibration, conditioner, seconds, split_can, rate, folder, key)))
                 rows.append((f"node | host | device, {rate:g} Hz", remote_row(
                     calibration, conditioner, seconds, split_can, rate, folder, key, device_process=True)))
+                if rate == 1000.0:  # the arm's targets at 250 Hz (the device still at 1 kHz): the force path's share
+                    rows.append(("  the same, motion path 250 Hz", remote_row(
+                        calibration, conditioner, seconds, split_can, rate, folder, key, device_process=True,
+                        motion_hz=250.0)))
             base = rows[0][1]
             p99_base = np.percentile(base["latency"], 99) if len(base["latency"]) else math.nan
             for name, row in rows:

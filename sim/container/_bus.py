@@ -8,17 +8,28 @@ multicast loop that lets two processes on one machine hear each other), and its
 each period (and counts it as a malformed reply, an event of the loop each period), and the sensor
 node reads back both frames of each reply: a read, an unpacking and a classification per frame, in the
 processes whose wake-ups make the latency.  :class:`EchoFreeBus` drops them.
+
+The interface also sends on the default route's interface (a LAN card, with ``hop_limit=1``: the frames
+leave the machine), which costs each frame a trip through that card's driver: about 60 us a frame from
+a send to its receipt on this project's CI machine, 22 us on loopback.  :func:`echo_free` sends an IPv4
+group's frames on loopback instead (``IP_MULTICAST_IF``; the group is joined on loopback too), for
+processes on one machine; a plain ``udp_multicast`` bus on the same machine still hears them and is
+heard.
 """
 
 from __future__ import annotations
 
 import collections
+import logging
+import socket
 import time
 from typing import Any
 
 import can
 
-__all__ = ["EchoFreeBus", "echo_free"]
+__all__ = ["EchoFreeBus", "echo_free", "send_on_loopback"]
+
+logger = logging.getLogger(__name__)
 
 #: Seconds a sent frame's echo is awaited; after that an identical frame is taken as another sender's.
 ECHO_WINDOW_S = 0.5
@@ -102,6 +113,39 @@ class EchoFreeBus(can.BusABC):
         super().shutdown()
 
 
+def send_on_loopback(bus: can.BusABC) -> bool:
+    """Make a ``udp_multicast`` bus on an IPv4 group send on loopback (and join the group there); whether it could.
+
+    python-can has no option for it: the socket is its interface's (``bus._multicast._socket``).  A bus
+    of another kind, an IPv6 group, or a python-can whose interface keeps its socket elsewhere is left
+    as it is (False).
+    """
+    multicast = getattr(bus, "_multicast", None)
+    sock, group = getattr(multicast, "_socket", None), getattr(multicast, "group", None)
+    if not isinstance(sock, socket.socket) or not isinstance(group, str) or getattr(multicast, "ip_version", 4) != 4:
+        return False
+    try:
+        loopback = socket.inet_aton("127.0.0.1")
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, loopback)
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(group) + loopback)
+    except OSError as exc:
+        logger.debug("the multicast group %s stays on the default interface: %s", group, exc)
+        return False
+    return True
+
+
 def echo_free(bus: can.BusABC, interface: str) -> can.BusABC:
-    """`bus` itself, or an :class:`EchoFreeBus` view of it on an interface that hands back own frames (``udp_multicast``)."""
-    return EchoFreeBus(bus) if interface == "udp_multicast" else bus
+    """`bus` itself, or on ``udp_multicast`` an :class:`EchoFreeBus` view of it, its frames sent on loopback.
+
+    Examples
+    --------
+    >>> import can
+    >>> bus = can.Bus(interface="virtual", channel="echo-free-doctest")
+    >>> echo_free(bus, "virtual") is bus
+    True
+    >>> bus.shutdown()
+    """
+    if interface != "udp_multicast":
+        return bus
+    send_on_loopback(bus)
+    return EchoFreeBus(bus)

@@ -277,12 +277,16 @@ def _node(args: Any) -> int:
         print(f"error: cannot open {interface} channel {channel!r}: {exc}", file=sys.stderr)
         return 1
     stop = threading.Event()
+    views: list = []
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         from sim.container._bus import echo_free
 
         threaded = not _has_fileno(bus)  # one thread serves both where the bus can be waited on with the socket
-        with WorldNode(echo_free(bus, interface), key, seed=args.seed, base_id=args.base_id, port=args.port,
+        node_bus = echo_free(bus, interface)
+        if node_bus is not bus:
+            views.append(node_bus)
+        with WorldNode(node_bus, key, seed=args.seed, base_id=args.base_id, port=args.port,
                        clock=args.clock, probe=args.probe is not None, threaded=threaded) as node:
             host, port = node.server.address
             print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} clock={args.clock} arm={host}:{port}",
@@ -303,4 +307,6 @@ def _node(args: Any) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        for view in views:
+            view.shutdown()
         bus.shutdown()

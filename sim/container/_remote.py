@@ -298,7 +298,10 @@ def run_remote(
         if lockstep:  # start on the node's time, and find now a node that keeps its own (it refuses the clock)
             host_clock.set(arm.state().t)
             arm.set_clock(host_clock.now())
-        sensor = FTSensor(echo_free(bus, interface), base_id=base_id, timeout=can_timeout, clock=host_clock)
+        sensor_bus = echo_free(bus, interface)
+        if sensor_bus is not bus:
+            closers.append(sensor_bus.shutdown)
+        sensor = FTSensor(sensor_bus, base_id=base_id, timeout=can_timeout, clock=host_clock)
         closers.append(sensor.close)
         stream = HapticStream(signing=signing, clock=host_clock, threaded=not lockstep).open()
         closers.append(stream.close)
