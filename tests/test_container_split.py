@@ -13,6 +13,7 @@ import pytest
 
 from devices.haptic import HapticStream, SigningKey, create_key_file
 from ftkit.clock import SimulatedClock
+from hil._links import multicast_works
 from sim.container import ContainerWorld, SimArm, WorldLink
 from sim.container.__main__ import main
 from sim.container._armlink import ArmServer, RemoteArm, arm_link_key
@@ -29,25 +30,8 @@ def _frame(can_id: int, data: bytes = b"") -> can.Message:
     return can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
 
 
-def _multicast_reason() -> str | None:
-    try:
-        import msgpack  # noqa: F401
-    except ImportError:
-        return "udp_multicast needs msgpack"
-    try:
-        with can.Bus(interface="udp_multicast", channel=GROUP) as a, can.Bus(interface="udp_multicast", channel=GROUP) as b:
-            a.send(_frame(0x7F2, b"probe"))
-            deadline = time.monotonic() + 2.0
-            while time.monotonic() < deadline:
-                msg = b.recv(0.2)
-                if msg is not None and msg.arbitration_id == 0x7F2:
-                    return None
-    except (can.CanError, OSError) as exc:
-        return f"udp_multicast fails here: {exc}"
-    return "udp_multicast carries no frame here"
-
-
-MULTICAST = pytest.mark.skipif(_multicast_reason() is not None, reason=str(_multicast_reason()))
+_NO_MULTICAST = multicast_works(GROUP)
+MULTICAST = pytest.mark.skipif(_NO_MULTICAST is not None, reason=str(_NO_MULTICAST))
 
 
 # --------------------------------------------------------------- a bus view without its own frames
