@@ -534,6 +534,10 @@ def remote_row(calibration: CalibrationFile, conditioner: Any, seconds: float, c
         "stream_lost": report.stream["lost"], "device_lost": device_lost,
         "unrendered": int(np.sum(~np.isfinite(probed[:, 4]))),
         "counts": dict(report.counts), "loop_s": loop_s,
+        "worst_at_s": float(probed[ok, 1][np.argmax(probed[ok, 4] - t_node[ok])] - probed[0, 1] + 1.0) if ok.any()
+        else math.nan,
+        "device_notes": {k: int(dev_probe[k]) for k in ("device_overruns", "device_watchdog_trips", "view_misses")
+                         if k in dev_probe},
         "faults": {k: v for k, v in report.counts.items() if k.startswith(("fault", "engage", "disengage"))}}
 
 
@@ -614,7 +618,9 @@ def wall_rows(calibration: CalibrationFile, seconds: float, can: str, label: str
                 if "unmatched" in row:
                     extra = (f"; node request hop p50/p99 {np.percentile(row['request'], 50) * 1e3:.3f}/"
                              f"{np.percentile(row['request'], 99) * 1e3:.3f} ms, {row['late']} late cycles, "
-                             f"{row['unmatched']} unmatched, {row['unrendered']} unrendered, faults {row['faults']}")
+                             f"{row['unmatched']} unmatched, {row['unrendered']} unrendered, faults {row['faults']}"
+                             f", the max at {row['worst_at_s']:.1f} s" + (f", device {row['device_notes']}"
+                                                                          if row["device_notes"] else ""))
                 notes.append(f"  {name}: p99 {p99 / p99_base:4.1f}x in-process; {row['cycles']} force cycles "
                              f"({row['loop_s'] * rate:.0f} due); {row['stream_lost']} poses and "
                              f"{row['device_lost']} wrenches lost{extra}")
