@@ -199,17 +199,16 @@ def test_a_remote_run_with_the_device_elsewhere_is_probed_and_bounded_in_real_ti
         return devices[-1].stop
 
     try:
-        t0 = time.perf_counter()
         report = run_remote(calibration, node=node.server.address, key=key_file, can=f"virtual:{channel}",
                             base_id=0x2B, controller=LevelTeacher(), position=5, time_limit=60.0,
                             sensor_rate_hz=100.0, haptic_rate_hz=100.0, probe=True, device=start_device,
                             max_real_s=2.5, can_timeout=0.5, arm_timeout=0.5)
-        took = time.perf_counter() - t0
     finally:
         node.stop()
         bus.shutdown()
     probed = report.extra["probe"]
-    assert took < 30.0 and report.extra["state"] == "STOPPED" and report.lost_samples == 0
+    # ended by its real-time bound, long before the 60 s of its time limit (6000 samples at 100 Hz)
+    assert 0 < report.extra["recorded"] < 600 and report.extra["state"] == "STOPPED" and report.lost_samples == 0
     assert probed.shape[1] == 5 and len(probed) > 100 and np.isnan(probed[:, 4]).all()  # rendered elsewhere
     assert np.all(probed[:, 1] <= probed[:, 2]) and np.all(probed[:, 2] <= probed[:, 3])  # read, send start, end
     assert report.device == {} and len(report.felt) == 0 and report.extra["arm_prefetched"] > 0
