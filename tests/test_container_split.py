@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 import uuid
@@ -10,14 +9,14 @@ import uuid
 import can
 import numpy as np
 import pytest
+from hil._links import multicast_works
 
+from devices.ftcan import echo_free
 from devices.haptic import HapticStream, SigningKey, create_key_file
 from ftkit.clock import SimulatedClock
-from hil._links import multicast_works
 from sim.container import ContainerWorld, SimArm, WorldLink
 from sim.container.__main__ import main
 from sim.container._armlink import ArmServer, RemoteArm, arm_link_key
-from sim.container._bus import ECHO_WINDOW_S, EchoFreeBus, echo_free, send_on_loopback
 from sim.container._calibration import calibrate_world
 from sim.container._device import DeviceProcess, LevelTeacher, OperatorView
 from sim.container._node import WorldNode
@@ -32,55 +31,6 @@ def _frame(can_id: int, data: bytes = b"") -> can.Message:
 
 _NO_MULTICAST = multicast_works(GROUP)
 MULTICAST = pytest.mark.skipif(_NO_MULTICAST is not None, reason=str(_NO_MULTICAST))
-
-
-# --------------------------------------------------------------- a bus view without its own frames
-
-
-def test_the_view_drops_each_own_frame_once_and_keeps_what_others_send_and_what_waits_behind():
-    channel = f"echo-{uuid.uuid4().hex}"
-    own = can.Bus(interface="virtual", channel=channel, receive_own_messages=True)
-    other = can.Bus(interface="virtual", channel=channel)
-    view = EchoFreeBus(own)
-    try:
-        view.send(_frame(0x200))
-        other.send(_frame(0x200))  # the same frame from another sender: not an echo (one per frame sent)
-        other.send(_frame(0x201, b"\x01"))
-        got = [view.recv(0.0), view.recv(0.0), view.recv(0.0)]  # no wait: read on past the echo
-        assert [m.arbitration_id for m in got[:2]] == [0x200, 0x201] and got[2] is None and view.echoes == 1
-        # an own frame whose echo never came: after the window an identical frame is another sender's
-        view._sent.append((time.monotonic() - 1e-3, view._key(_frame(0x300))))
-        other.send(_frame(0x300))
-        assert view.recv(1.0).arbitration_id == 0x300 and view.echoes == 1
-        assert ECHO_WINDOW_S > 0.05
-        with pytest.raises(TypeError, match="bus must be a can.BusABC"):
-            EchoFreeBus(object())
-    finally:
-        view.shutdown()
-        own.shutdown()
-        other.shutdown()
-    assert echo_free(other, "virtual") is other
-
-
-@MULTICAST
-def test_a_multicast_bus_sent_on_loopback_still_hears_and_is_heard_by_a_plain_one():
-    a = can.Bus(interface="udp_multicast", channel=GROUP)
-    b = can.Bus(interface="udp_multicast", channel=GROUP)
-    view = echo_free(a, "udp_multicast")
-    try:
-        assert isinstance(view, EchoFreeBus)
-        sock = a._multicast._socket
-        assert socket.inet_ntoa(sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, 4)) == "127.0.0.1"
-        view.send(_frame(0x211, b"\x02"))
-        assert b.recv(2.0).arbitration_id == 0x211
-        assert view.recv(0.1) is None and view.echoes == 1  # its own frame came back, and was dropped
-        b.send(_frame(0x212, b"\x03"))
-        assert view.recv(2.0).arbitration_id == 0x212
-        assert not send_on_loopback(can.Bus(interface="virtual", channel="not-multicast"))
-    finally:
-        view.shutdown()
-        a.shutdown()
-        b.shutdown()
 
 
 # --------------------------------------------------------------- the node served from one thread

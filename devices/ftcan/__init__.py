@@ -13,6 +13,9 @@
   context-managed :class:`CanWrenchSource`, the plug-in that ftkit finds in its
   ``ftkit.wrench_sources`` entry-point group under the name ``can``
   (:mod:`ftkit.sources`, ``ftkit-calibrate --can``);
+- :func:`echo_free`: python-can's ``udp_multicast`` bus (CAN between processes
+  without a kernel module) as a CAN controller reads it, without the frames it
+  sent (:class:`EchoFreeBus`), its frames kept on loopback;
 - :func:`read_log`: wrench samples back from a ``can.Logger`` log;
 - the frame codec (:func:`encode_request`, :func:`decode_reply`, ...), its
   enumerations and the byte-level table in ``PROTOCOL.md``;
@@ -41,6 +44,10 @@ __getattr__, __dir__, __all__ = attach(
         "open_wrench_source": "devices.ftcan._source",
         "parse_can_address": "devices.ftcan._source",
         "CanWrenchSource": "devices.ftcan._source",
+        # a python-can bus as a CAN controller reads it (udp_multicast without its own frames)
+        "EchoFreeBus": "devices.ftcan._bus",
+        "echo_free": "devices.ftcan._bus",
+        "send_on_loopback": "devices.ftcan._bus",
         # logs
         "read_log": "devices.ftcan._log",
         "LogSamples": "devices.ftcan._log",

@@ -14,11 +14,12 @@ from typing import Any
 
 import can
 
+from devices.ftcan._bus import echo_free
 from devices.ftcan._codec import MAX_BASE_ID
 from devices.ftcan._driver import FTSensor, Sample, SensorStats
 from devices.ftcan._errors import SensorIOError, SensorTimeout
-from ftkit.validation import check_integer, check_positive
 from ftkit.clock import Clock
+from ftkit.validation import check_integer, check_positive
 
 __all__ = ["CanWrenchSource", "open_wrench_source", "parse_can_address", "DEFAULT_TIMEOUT"]
 
@@ -215,6 +216,7 @@ def open_wrench_source(
         bus = can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ImportError, NotImplementedError) as exc:
         raise SensorIOError(f"cannot open {interface} channel {channel!r}: {exc}") from exc
+    bus = echo_free(bus, interface, own=True)  # udp_multicast hands a sender its own frames back
     try:
         sensor = FTSensor(bus, base_id=base_id, timeout=timeout, clock=clock)
     except SensorTimeout as exc:

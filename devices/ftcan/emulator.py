@@ -376,6 +376,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         print(f"error: cannot open {args.interface} channel {args.channel!r}: {exc}", file=sys.stderr)
         return 1
+    from devices.ftcan._bus import echo_free
+
+    bus = echo_free(bus, args.interface, own=True)  # udp_multicast: the node does not read its replies back
 
     stop = threading.Event()
 

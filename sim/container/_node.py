@@ -37,6 +37,7 @@ from typing import Any
 
 from ftkit.clock import WALL_CLOCK, SimulatedClock
 from sim.container._arm import SimArm, WorldLink, sensor_calibration
+from sim.container._teleop import LOCKSTEP_EPOCH_S
 from sim.container._armlink import ArmServer, arm_link_key
 
 __all__ = ["WorldNode", "add_commands", "NODE_CLOCKS"]
@@ -97,7 +98,9 @@ class WorldNode:
         if clock not in NODE_CLOCKS:
             raise ValueError(f"clock must be one of {NODE_CLOCKS}, got {clock!r}")
         self.clock_name = clock
-        self.clock = WALL_CLOCK if clock == "wall" else SimulatedClock()
+        # lockstep: from LOCKSTEP_EPOCH_S, as ContainerTeleop's clock, so that a trial's times round alike
+        # however many trials the node served before (see sim.container._teleop.LOCKSTEP_EPOCH_S)
+        self.clock = WALL_CLOCK if clock == "wall" else SimulatedClock(start=LOCKSTEP_EPOCH_S)
         self.world = ContainerWorld(BoxConfig() if config is None else config, ball="free",
                                     sensor=WristSensor(seed=seed))
         self.link = WorldLink(self.world, self.clock)
@@ -280,7 +283,7 @@ def _node(args: Any) -> int:
     views: list = []
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        from sim.container._bus import echo_free
+        from devices.ftcan._bus import echo_free
 
         threaded = not _has_fileno(bus)  # one thread serves both where the bus can be waited on with the socket
         node_bus = echo_free(bus, interface)

@@ -228,7 +228,7 @@ def run_remote(
     from ftkit.kinematics import Robot
     from ftkit.teleop import SafetyLimits, TeleopLoop, teleop_channels
     from ftkit.validation import check_positive
-    from sim.container._bus import echo_free
+    from devices.ftcan._bus import echo_free
     from sim.container._demos import INITIAL_POSITIONS
     from sim.container._sensor import WristSensor
     from sim.container._teachers import make_teacher

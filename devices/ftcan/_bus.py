@@ -23,7 +23,6 @@ import collections
 import logging
 import socket
 import time
-from typing import Any
 
 import can
 
@@ -39,13 +38,15 @@ class EchoFreeBus(can.BusABC):
     """A view of `bus` that drops the echo of each frame it sent (the first identical frame read back).
 
     A frame counts as the echo of one sent when it has its identifier, its kind and its data and comes
-    within :data:`ECHO_WINDOW_S` of the send; each sent frame drops one echo at most.  The view does
-    not own `bus` (its :meth:`shutdown` leaves it open).
+    within :data:`ECHO_WINDOW_S` of the send; each sent frame drops one echo at most.
 
     Parameters
     ----------
     bus : can.BusABC
         A bus that hands its own frames back (``udp_multicast``).
+    own : bool, default False
+        Whether the view owns `bus`: its :meth:`shutdown` then shuts `bus` down too (by default it
+        leaves it open for its owner).
 
     Attributes
     ----------
@@ -65,10 +66,11 @@ class EchoFreeBus(can.BusABC):
     >>> view.shutdown(); a.shutdown(); b.shutdown()
     """
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, bus: can.BusABC, *, own: bool = False) -> None:
         if not isinstance(bus, can.BusABC):
             raise TypeError(f"bus must be a can.BusABC, got {bus!r}")
         self._inner = bus
+        self._own = bool(own)
         self._sent: collections.deque[tuple[float, tuple]] = collections.deque()
         self.echoes = 0
         self.channel_info = f"{getattr(bus, 'channel_info', bus)} without its own frames"
@@ -109,8 +111,12 @@ class EchoFreeBus(can.BusABC):
         return self._inner.fileno()
 
     def shutdown(self) -> None:
-        """Shut the view down; the inner bus stays open (its owner shuts it down)."""
-        super().shutdown()
+        """Shut the view down, and the inner bus if the view owns it (else its owner does)."""
+        try:
+            super().shutdown()
+        finally:
+            if self._own:
+                self._inner.shutdown()
 
 
 def send_on_loopback(bus: can.BusABC) -> bool:
@@ -134,8 +140,11 @@ def send_on_loopback(bus: can.BusABC) -> bool:
     return True
 
 
-def echo_free(bus: can.BusABC, interface: str) -> can.BusABC:
+def echo_free(bus: can.BusABC, interface: str, *, own: bool = False) -> can.BusABC:
     """`bus` itself, or on ``udp_multicast`` an :class:`EchoFreeBus` view of it, its frames sent on loopback.
+
+    `own` is the view's (:class:`EchoFreeBus`): with it, shutting the result down shuts `bus` down,
+    whichever it is.
 
     Examples
     --------
@@ -148,4 +157,4 @@ def echo_free(bus: can.BusABC, interface: str) -> can.BusABC:
     if interface != "udp_multicast":
         return bus
     send_on_loopback(bus)
-    return EchoFreeBus(bus)
+    return EchoFreeBus(bus, own=own)
