@@ -7,6 +7,7 @@ import os
 import stat
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
@@ -428,7 +429,10 @@ def test_minmax_scaling_makes_the_units_of_an_input_irrelevant(name, caplog):
     stretch = np.array([1.0, 1e4])
     cls = learners.get(name)
     plain = cls(scale="minmax").fit(X, Y)
-    stretched = cls(scale="minmax").fit(X * stretch, Y)
+    with warnings.catch_warnings(record=True) as caught:  # LWPR says what the spans do to its parameters
+        warnings.simplefilter("always")
+        stretched = cls(scale="minmax").fit(X * stretch, Y)
+    assert all("minmax" in str(w.message) for w in caught) and (len(caught) == 1) == (name == "lwpr")
     np.testing.assert_allclose(stretched.predict(Q * stretch), plain.predict(Q), rtol=1e-7, atol=1e-9)
     # ... and the common predictions are good ones, not a constant that would pass trivially.
     assert plain.score(Q, np.column_stack([np.sin(3.0 * Q[:, 0]) + Q[:, 1] ** 2,
