@@ -332,6 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     import can
 
+    from devices.ftcan._bus import echo_free
     from devices.ftcan._emulator import Faults, SensorEmulator
     from ftkit.errors import FtkitError
 
@@ -371,14 +372,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.replay_start == "first-read":
         source = _FromFirstRead(source)
     kwargs = {} if args.bitrate is None else {"bitrate": args.bitrate}
-    try:
-        bus = can.Bus(interface=args.interface, channel=args.channel, **kwargs)
+    try:  # udp_multicast: a view that does not read the node's own replies back, owning the bus
+        bus = echo_free(can.Bus(interface=args.interface, channel=args.channel, **kwargs), args.interface, own=True)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         print(f"error: cannot open {args.interface} channel {args.channel!r}: {exc}", file=sys.stderr)
         return 1
-    from devices.ftcan._bus import echo_free
-
-    bus = echo_free(bus, args.interface, own=True)  # udp_multicast: the node does not read its replies back
 
     stop = threading.Event()
 

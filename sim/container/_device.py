@@ -226,7 +226,7 @@ def add_device_command(sub: Any) -> None:
 
 def _device(args: Any) -> int:
     from devices.haptic import HapticError
-    from sim.container._node import probe_path_ok
+    from sim.container._node import probe_path_ok, wait_until
 
     if not probe_path_ok(args.probe):
         return 2
@@ -243,10 +243,7 @@ def _device(args: Any) -> int:
             host, port = dev.device.address
             print(f"READY device={host}:{port} stream={args.stream[0]}:{args.stream[1]} rate={args.rate:g}",
                   flush=True)
-            deadline = None if args.duration is None else time.monotonic() + args.duration
-            while not stop.wait(0.2):
-                if deadline is not None and time.monotonic() >= deadline:
-                    break
+            wait_until(stop, None if args.duration is None else time.monotonic() + args.duration)
         finally:
             dev.stop()
         if args.probe is not None:

@@ -37,8 +37,8 @@ from typing import Any
 
 from ftkit.clock import WALL_CLOCK, SimulatedClock
 from sim.container._arm import SimArm, WorldLink, sensor_calibration
-from sim.container._teleop import LOCKSTEP_EPOCH_S
 from sim.container._armlink import ArmServer, arm_link_key
+from sim.container._teleop import LOCKSTEP_EPOCH_S
 
 __all__ = ["WorldNode", "add_commands", "NODE_CLOCKS"]
 
@@ -246,6 +246,13 @@ def probe_path_ok(path: Any) -> bool:
     return True
 
 
+def wait_until(stop: threading.Event, deadline: float | None) -> None:
+    """Return when `stop` is set or at `deadline` (``time.monotonic()``; None: never), in short waits that let signals in."""
+    while not stop.wait(0.2):
+        if deadline is not None and time.monotonic() >= deadline:
+            return
+
+
 def _has_fileno(bus: Any) -> bool:
     try:
         return bus.fileno() >= 0
@@ -264,7 +271,7 @@ def _port(text: str) -> int:
 def _node(args: Any) -> int:
     import can
 
-    from devices.ftcan import parse_can_address
+    from devices.ftcan import echo_free, parse_can_address
 
     try:
         interface, channel = parse_can_address(args.can)
@@ -274,22 +281,16 @@ def _node(args: Any) -> int:
     key = arm_link_key(args.key)
     if not probe_path_ok(args.probe):
         return 2
-    try:
-        bus = can.Bus(interface=interface, channel=channel)
+    try:  # the node's view of the bus (udp_multicast: without its own frames), owning the bus
+        bus = echo_free(can.Bus(interface=interface, channel=channel), interface, own=True)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         print(f"error: cannot open {interface} channel {channel!r}: {exc}", file=sys.stderr)
         return 1
     stop = threading.Event()
-    views: list = []
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        from devices.ftcan._bus import echo_free
-
         threaded = not _has_fileno(bus)  # one thread serves both where the bus can be waited on with the socket
-        node_bus = echo_free(bus, interface)
-        if node_bus is not bus:
-            views.append(node_bus)
-        with WorldNode(node_bus, key, seed=args.seed, base_id=args.base_id, port=args.port,
+        with WorldNode(bus, key, seed=args.seed, base_id=args.base_id, port=args.port,
                        clock=args.clock, probe=args.probe is not None, threaded=threaded) as node:
             host, port = node.server.address
             print(f"READY can={interface}:{channel} base_id={args.base_id:#04x} clock={args.clock} arm={host}:{port}",
@@ -297,9 +298,7 @@ def _node(args: Any) -> int:
             deadline = None if args.duration is None else time.monotonic() + args.duration
             if not threaded:
                 node.serve(stop, until=deadline)
-            while not stop.wait(0.2):
-                if deadline is not None and time.monotonic() >= deadline:
-                    break
+            wait_until(stop, deadline)
         s = node.sensor.stats
         if args.probe is not None:
             from ftkit.io import atomic_write_npz
@@ -310,6 +309,4 @@ def _node(args: Any) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        for view in views:
-            view.shutdown()
         bus.shutdown()
